@@ -1,0 +1,120 @@
+"""The ``gaitkit`` command line.
+
+Every sub-command validates its input at the edge; a user error prints one line
+``gaitkit: error: ...`` and exits with status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from .dofs import DOF_TABLE
+from .presets import PRESETS, frozen_dofs
+from .segments import LINKS, TABLE_I
+from .skeleton import REFERENCE_HEIGHT, REFERENCE_MASS, build_skeleton
+
+
+class UserError(Exception):
+    """A problem with the user's input, reported as one line."""
+
+
+def _fmt_limit(x: float, kind: str) -> str:
+    if not math.isfinite(x):
+        return "-inf" if x < 0 else "inf"
+    return f"{math.degrees(x):.0f}" if kind == "rotation" else f"{x:.2f}"
+
+
+def _cmd_model(args: argparse.Namespace) -> int:
+    skel = build_skeleton(args.height, args.mass)
+    frozen = set(frozen_dofs(args.preset))
+    print(f"gaitkit skeleton: stature {skel.height:.3f} m, body mass {skel.total_mass:.2f} kg, "
+          f"{len(DOF_TABLE)} DOFs, preset {args.preset!r}: {len(DOF_TABLE) - len(frozen)} active\n")
+    header = (f"{'dof':<26} {'z':>3} {'lower':>7} {'upper':>7} {'unit':<4} {'|tau|max':>9} "
+              f"{'frozen':<6} {'limits src':<12} {'torque src':<12}")
+    print(header)
+    print("-" * len(header))
+    for d in DOF_TABLE:
+        unit = "deg" if d.kind == "rotation" else "m"
+        tmax = "-" if not math.isfinite(d.torque_max) else f"{d.torque_max:.0f}"
+        z = f"{d.paper_number}" + ("" if d.paper_number_given else "*")
+        print(f"{d.name:<26} {z:>3} {_fmt_limit(d.lower, d.kind):>7} {_fmt_limit(d.upper, d.kind):>7} "
+              f"{unit:<4} {tmax:>9} {'yes' if d.name in frozen else '':<6} {d.limit_source:<12} "
+              f"{d.torque_source:<12}")
+    print("(* paper number inferred from the order of Section 2.1; |tau|max in N m; see gaitkit.sources)\n")
+    print(f"{'link':<5} {'segment':<22} {'body':<24} {'length m':>9} {'mass kg':>8}")
+    print("-" * 72)
+    total = 0.0
+    for link in TABLE_I:
+        pieces = [p for p in skel.pieces if p.link == link.name]
+        bodies = ", ".join(sorted({p.body for p in pieces}))
+        mass = sum(p.mass for p in pieces)
+        total += mass
+        print(f"{link.name:<5} {link.label:<22} {bodies:<24} {pieces[0].length:>9.3f} {mass:>8.2f}")
+    print("-" * 72)
+    print(f"{'total':<53} {total:>8.2f}")
+    print(f"foot width {skel.foot_width:.3f} m; pelvis height {skel.pelvis_height:.3f} m "
+          f"(Table I scaled by {skel.height / REFERENCE_HEIGHT:.3f} in length, "
+          f"{skel.mass / REFERENCE_MASS:.3f} in mass; reference L2 = {LINKS['L2'].length} m)")
+    if args.view:
+        from .viewer import view_skeleton
+
+        view_skeleton(skel=skel, hold=True)
+    return 0
+
+
+def _positive_float(label: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{label} must be a number, got {text!r}") from None
+        if not math.isfinite(value) or value <= 0:
+            raise argparse.ArgumentTypeError(f"{label} must be a positive finite number, got {text!r}")
+        return value
+    return parse
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``gaitkit: error: ...``, exit status 2)."""
+
+    def error(self, message: str):  # noqa: D102 - argparse hook
+        self.exit(2, f"gaitkit: error: {message} (see '{self.prog} --help')\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="gaitkit", description="Physics-based prediction of human walking.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+
+    p = sub.add_parser("model", help="print the skeleton's DOF and segment tables (--view: show it in meshcat)")
+    p.add_argument("--height", type=_positive_float("--height"), default=REFERENCE_HEIGHT,
+                   help="stature in m (default %(default)s)")
+    p.add_argument("--mass", type=_positive_float("--mass"), default=REFERENCE_MASS,
+                   help="body mass in kg (default %(default).2f)")
+    p.add_argument("--preset", default="gait", help=f"activity preset: {', '.join(PRESETS)} (default %(default)s)")
+    p.add_argument("--view", action="store_true", help="show the skeleton in meshcat in the browser")
+    p.set_defaults(func=_cmd_model)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("gaitkit: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # e.g. `gaitkit model | head`
+        sys.stderr.close()
+        return 0
+    except (UserError, ValueError, KeyError, FileNotFoundError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"gaitkit: error: {msg}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

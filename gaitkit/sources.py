@@ -1,0 +1,75 @@
+"""Literature sources behind every number of the skeleton tables.
+
+Each table entry in :mod:`gaitkit.dofs` and :mod:`gaitkit.segments` names one of
+these keys; ``gaitkit model`` prints the keys and this module holds the full
+citations.  Where no study is cited the key is ``assumed`` and the value is an
+engineering choice, stated as such.
+"""
+
+from __future__ import annotations
+
+SOURCES: dict[str, str] = {
+    "xiang2009": (
+        "Xiang Y, Arora JS, Rahmatalla S, Abdel-Malek K (2009). Optimization-based dynamic human "
+        "walking prediction: One step formulation. Int J Numer Meth Engng 79:667-695. "
+        "Table I (link lengths, masses), Table AI (joint angle limits), Section 2.1 (DOF layout)."
+    ),
+    "gebod1994": (
+        "Cheng H, Obergefell L, Rizer A (1994). Generator of Body (GEBOD) manual. AL/CF-TR-1994-0051, "
+        "Armstrong Laboratory (source of the paper's Table I, 50th-percentile male)."
+    ),
+    "rajagopal2016": (
+        "Rajagopal A, Dembia CL, DeMers MS, Delp DD, Hicks JL, Delp SL (2016). Full-body musculoskeletal "
+        "model for muscle-driven simulation of human gait. IEEE Trans Biomed Eng 63(10):2068-2079 "
+        "(coordinate names, sign conventions and default ranges of the OpenSim model)."
+    ),
+    "aaos1965": (
+        "American Academy of Orthopaedic Surgeons (1965). Joint Motion: Method of Measuring and "
+        "Recording. Chicago: AAOS (average normal ranges of motion; values rounded)."
+    ),
+    "ludewig2009": (
+        "Ludewig PM, Phadke V, Braman JP, Hassett DR, Cieminski CJ, LaPrade RF (2009). Motion of the "
+        "shoulder complex during multiplanar humeral elevation. J Bone Joint Surg Am 91(2):378-389 "
+        "(clavicle elevation/retraction of the order of 10-30 deg)."
+    ),
+    "cahalan1989": (
+        "Cahalan TD, Johnson ME, Liu S, Chao EYS (1989). Quantitative measurements of hip strength in "
+        "different age groups. Clin Orthop Relat Res 246:136-145 (paper ref. 28)."
+    ),
+    "kaminski1999": (
+        "Kaminski TW, Perrin DH, Gansneder BM (1999). Eversion strength analysis of uninjured and "
+        "functionally unstable ankles. J Athl Train 34(3):239-245 (paper ref. 29)."
+    ),
+    "kumar1996": (
+        "Kumar S (1996). Isolated planar trunk strengths measurement in normals: Part III - results "
+        "and database. Int J Ind Ergon 17(2):103-111 (paper ref. 30)."
+    ),
+    "harbo2012": (
+        "Harbo T, Brincks J, Andersen H (2012). Maximal isokinetic and isometric muscle strength of "
+        "major muscle groups related to age, body mass, height, and sex in 178 healthy subjects. "
+        "Eur J Appl Physiol 112:267-275 (knee, ankle, shoulder, elbow, wrist)."
+    ),
+    "vasavada2001": (
+        "Vasavada AN, Li S, Delp SL (2001). Three-dimensional isometric strength of neck muscles in "
+        "humans. Spine 26(17):1904-1909."
+    ),
+    "dempster1955": (
+        "Dempster WT (1955). Space requirements of the seated operator. WADC-TR-55-159 (segment "
+        "densities about 1.0-1.1 g/cm^3; gaitkit uses one density, 1050 kg/m^3, for all segments)."
+    ),
+    "gordon1989": (
+        "Gordon CC et al. (1989). 1988 Anthropometric Survey of U.S. Army Personnel (ANSUR). "
+        "Natick/TR-89/044 (male foot breadth about 10 cm; stature of the 50th-percentile male "
+        "about 1.75 m)."
+    ),
+    "assumed": "No study cited: an engineering choice of gaitkit, documented where it is made.",
+}
+
+#: A torque limit's note: the strength studies report group means for young adults at
+#: particular joint angles and speeds; gaitkit keeps one symmetric |tau|max per DOF,
+#: rounded, as the paper does (Eq. 26, 28).  The rounding was not re-checked against the
+#: original tables in this repository (the studies are not shipped with it).
+TORQUE_LIMIT_NOTE = (
+    "rounded single |tau|max per DOF from the cited strength study (young adult men); "
+    "not re-checked against the original tables in this repository"
+)

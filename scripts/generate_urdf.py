@@ -1,0 +1,12 @@
+"""Regenerate urdf/gaitkit55.urdf from the skeleton definition (gaitkit.skeleton)."""
+
+from gaitkit.urdf import default_urdf_path, write_urdf
+
+
+def main() -> None:
+    path = write_urdf(default_urdf_path())
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()
