@@ -64,6 +64,56 @@ def _cmd_model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_walk(args: argparse.Namespace) -> int:
+    import logging
+    from pathlib import Path
+
+    from .gait import GaitModel, GaitParameters
+    from .results import save_result
+    from .walking.problem import WalkingSettings
+    from .walking.solve import predict_walking
+
+    out = Path(args.out)
+    if (out / "result.json").exists() and not args.force:
+        raise UserError(f"{out} already holds a result; pass --force to overwrite it")
+    backpack_kg = 0.0
+    if args.backpack is not None:
+        from .loads import parse_mass
+
+        backpack_kg = parse_mass(args.backpack)
+    gait = GaitParameters(speed=args.speed, step_length=args.step_length,
+                          **({"alpha": args.alpha} if args.alpha is not None else {}),
+                          **({"beta": args.beta} if args.beta is not None else {}))
+    settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval,
+                               height=args.height, mass=args.mass, backpack_kg=backpack_kg,
+                               backpack_model=args.backpack_model)
+    # validate everything that can be validated before the solve
+    from .skeleton import REFERENCE_HEIGHT, REFERENCE_MASS
+
+    GaitModel(gait, build_skeleton(args.height or REFERENCE_HEIGHT, args.mass or REFERENCE_MASS))
+    if not args.quiet:
+        logging.basicConfig(level=logging.INFO, format="%(message)s")
+    sqp_settings = None
+    if args.solver == "sqp" and args.max_iterations is not None:
+        from .sqp import SQPSettings
+
+        sqp_settings = SQPSettings(verbose=not args.quiet, max_iterations=args.max_iterations)
+    result = predict_walking(gait, settings, solver=args.solver, sqp_settings=sqp_settings, verbose=not args.quiet)
+    save_result(result, out, force=True)
+    s = result.summary
+    print(f"{'converged' if s['success'] else 'NOT CONVERGED'}: {s['message']} | objective {s['objective']:.6g}, "
+          f"max violation {s['max_violation']:.2e}, {s['iterations']} iterations, {s['wall_time_s']:.1f} s")
+    print(f"result written to {out}/ (result.json, trajectory.npz)")
+    if not s["success"]:
+        print("most violated constraints:", file=sys.stderr)
+        for name, value in s["most_violated"][:5]:
+            print(f"  {name}: {value:.3g}", file=sys.stderr)
+        print(f"gaitkit: error: the solve did not converge ({s['status']}); the best iterate was saved, "
+              "marked as not converged", file=sys.stderr)
+        return 130 if s["status"] == "interrupted" else 1
+    return 0
+
+
 def _positive_float(label: str):
     def parse(text: str) -> float:
         try:
@@ -96,6 +146,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--preset", default="gait", help=f"activity preset: {', '.join(PRESETS)} (default %(default)s)")
     p.add_argument("--view", action="store_true", help="show the skeleton in meshcat in the browser")
     p.set_defaults(func=_cmd_model)
+
+    from .walking.solve import SOLVERS
+
+    w = sub.add_parser("walk", help="predict one symmetric walking step and write a result directory")
+    w.add_argument("--speed", type=_positive_float("--speed"), default=1.2, help="walking speed V in m/s (default %(default)s)")
+    w.add_argument("--step-length", type=_positive_float("--step-length"), default=0.6,
+                   help="step length L in m (default %(default)s)")
+    w.add_argument("--alpha", type=float, default=None, help="double-support fraction of the step (default 0.2)")
+    w.add_argument("--beta", type=float, default=None, help="rear-foot fraction of single support (default 0.5)")
+    w.add_argument("--out", default="results/walk", help="result directory (default %(default)s)")
+    w.add_argument("--force", action="store_true", help="overwrite an existing result directory")
+    w.add_argument("--solver", choices=SOLVERS, default="sqp", help="optimiser (default %(default)s)")
+    w.add_argument("--control-points", type=int, default=6, help="B-spline control points per DOF (default %(default)s)")
+    w.add_argument("--nodes-per-interval", type=int, default=4,
+                   help="constraint nodes per knot interval (default %(default)s)")
+    w.add_argument("--max-iterations", type=int, default=None, help="SQP iteration limit per phase")
+    w.add_argument("--backpack", default=None, help="backpack load, e.g. 20lb or 9kg (default none)")
+    w.add_argument("--backpack-model", choices=("point", "rigid"), default="point",
+                   help="point force (the paper) or rigid mass on the thorax (default %(default)s)")
+    w.add_argument("--height", type=_positive_float("--height"), default=None, help="subject stature in m")
+    w.add_argument("--mass", type=_positive_float("--mass"), default=None, help="subject body mass in kg")
+    w.add_argument("--quiet", action="store_true", help="no iteration table")
+    w.set_defaults(func=_cmd_walk)
     return parser
 
 

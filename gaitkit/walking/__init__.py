@@ -1,0 +1,1 @@
+"""Walking prediction: the one-step problem, its solution and its outputs."""

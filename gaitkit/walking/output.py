@@ -1,0 +1,54 @@
+"""Sample a solved step on a uniform output grid (the arrays of ``trajectory.npz``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..dofs import DOF_NAMES
+from ..two_step import two_step
+from .problem import WalkingProblem
+
+
+def v_names(model: pin.Model) -> list[str]:
+    """Names of Pinocchio's v entries: the free-flyer's six, then the joint names."""
+    names = ["root_vx", "root_vy", "root_vz", "root_wx", "root_wy", "root_wz"]
+    for jid in range(2, model.njoints):
+        names.append(model.names[jid])
+    return names
+
+
+def sample_trajectory(problem: WalkingProblem, x: np.ndarray, n_samples: int = 101) -> dict:
+    """Arrays of the step on ``n_samples`` uniform times, t[0] = 0 and t[-1] = T.
+
+    Returns a dict with ``t, q, v, a, tau, grf_left, grf_right, zmp, coordinates, control_points,
+    dof_names, v_names`` (shapes in :mod:`gaitkit.results`).  ``tau`` are the real torques of the
+    two-step algorithm (root components ~ 0); ``grf_*`` the per-foot ground wrench in world axes
+    about the origin.
+    """
+    if n_samples < 2:
+        raise ValueError(f"n_samples must be at least 2, got {n_samples!r}")
+    model = problem.model
+    T = problem.gait_params.duration
+    t = np.linspace(0.0, T, n_samples)
+    B0, B1, B2 = problem.basis.matrices(t)
+    P = problem.control_points(x)
+    c, cd, cdd = B0 @ P, B1 @ P, B2 @ P
+    q, v, a = problem.cmap.to_pinocchio(c, cd, cdd)
+    tau = np.zeros((n_samples, model.nv))
+    grf = {"l": np.zeros((n_samples, 6)), "r": np.zeros((n_samples, 6))}
+    zmp = np.zeros((n_samples, 3))
+    for k in range(n_samples):
+        mode = problem.gait.mode_at(t[k])
+        r = two_step(model, problem.data, q[k], v[k], a[k], mode=mode.support, loads=problem.loads,
+                     derivatives=False)
+        tau[k], zmp[k] = r.tau, r.zmp
+        for row, fid in enumerate(r.frame_ids):
+            if fid < 0:
+                continue
+            side = model.frames[int(fid)].name[-1]
+            grf[side][k] += r.grf[row]
+    return {
+        "t": t, "q": q, "v": v, "a": a, "tau": tau, "grf_left": grf["l"], "grf_right": grf["r"], "zmp": zmp,
+        "coordinates": c, "control_points": P, "dof_names": np.array(DOF_NAMES), "v_names": np.array(v_names(model)),
+    }

@@ -1,0 +1,445 @@
+"""The one-step walking problem (Sections 5 and 6 of Xiang et al. 2009) as a smooth NLP.
+
+Design variables: the control points P (m, 55) of clamped cubic B-splines of all 55 gaitkit
+coordinates (Eq. 36), flattened row-major, ``x_full = P.reshape(-1)``.  Frozen DOFs have equal
+bounds (Eq. 27); they are eliminated from the vector the solver sees (``x``), as an SQP presolve
+would, and restored by :meth:`WalkingProblem.full_x`.
+
+Joint limits (27) are bounds on the control points: by the convex-hull property of B-splines a
+coordinate stays between its smallest and largest control point, so the bounds hold for all t,
+not only at the nodes (slightly conservative).
+
+Time-dependent constraints are imposed on a uniform grid of ``n_nodes`` points including t = 0
+and t = T, by default 4 per knot interval (denser than the knots, Section 6):
+
+- torque limits (28): the real torques of the 49 body DOFs in [-|tau|max, |tau|max];
+- ground contact (29): each contacting point of the node's mode (Table II) at height 0 with zero
+  velocity (4 equalities); every other foot point at height >= 0;
+- dynamic balance (30): the ZMP inside the mode's support polygon (one row per edge);
+- arm-leg coupling (31): (eta_1 . n)(eta_2 . n) >= 0 for left arm / right leg and right arm /
+  left leg, n the walking direction, eta shoulder->wrist and hip->ankle; the two pairs together
+  make the stride (this step and its mirror) satisfy the paper's single pair in both steps;
+- self-avoidance (32): |wrist - hip| - r_wrist - r_hip >= 0 on each side;
+- (gaitkit's addition) the vertical ground force at least ``MIN_FZ`` body weights, so that the
+  ZMP (Eq. 19, a division by it) exists at every node.
+
+Time-independent constraints: symmetry (33), c(T) = S c(0) + L e and c'(T) = S c'(0) (rows of
+frozen pairs dropped); ground clearance (34), the right knee at mid-swing in 60 +/- 5 deg; foot
+placement (35), the horizontal positions of the contacting points at t = 0 and T.
+
+The contact and placement rows of t = T are not written: the contacting points at T (left toe,
+right heel) are the mirror images of those at t = 0 (right toe, left heel), so their height,
+velocity and position at T follow from the rows at t = 0 and the symmetry conditions; writing
+them again would make the equality Jacobian rank-deficient.
+
+Objective (26): int_0^T sum_i (tau_i / |tau_i|max)^2 dt over the body DOFs, by the trapezoidal
+rule on the node grid; written as a sum of squares r . r with r_k,i = sqrt(w_k) tau_k,i / tau_max,i
+so that the solver can use a Gauss-Newton Hessian.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from ..bspline import BSplineBasis
+from ..coordinates import CoordinateMap
+from ..dofs import BODY_DOF_NAMES, DOF_NAMES, DOF_TABLE
+from ..gait import FOOT_POINTS, GaitModel, GaitParameters, polygon_halfplanes
+from ..mirror import mirror_matrix
+from ..model import create_data, frame_id, load_model
+from ..presets import coordinate_bounds, neutral_coordinates
+from ..skeleton import Skeleton, build_skeleton
+from ..two_step import two_step
+from ..zmp import NoZMPError
+
+N_COORD = len(DOF_NAMES)
+KNEE_MID_SWING = math.radians(60.0)  # Eq. (34)
+KNEE_TOLERANCE = math.radians(5.0)
+WRIST_RADIUS = 0.04  # m, assumed (Eq. 32, r1)
+HIP_RADIUS = 0.05  # m, assumed (Eq. 32, r2)
+MIN_FZ = 0.05  # body weights: least vertical ground force, keeps the ZMP defined (assumed)
+
+
+class TrialPointError(ValueError):
+    """The dynamics are undefined at a trial point (no ZMP: the ground would have to pull)."""
+
+
+@dataclass(frozen=True)
+class WalkingSettings:
+    """Discretisation and model options of the walking problem.
+
+    Attributes
+    ----------
+    control_points : m, control points per coordinate (the paper: 6).
+    nodes_per_interval : constraint/quadrature nodes per knot interval (grid denser than knots).
+    preset : activity preset (``gait`` freezes as the paper does).
+    height, mass : the subject (default the paper's 50th-percentile male).
+    backpack_kg : backpack mass (0: none), applied as the paper's point load.
+    backpack_model : ``"point"`` (the paper) or ``"rigid"`` (a rigid mass on the thorax).
+    """
+
+    control_points: int = 6
+    nodes_per_interval: int = 4
+    preset: str = "gait"
+    height: float | None = None
+    mass: float | None = None
+    backpack_kg: float = 0.0
+    backpack_model: str = "point"
+
+    def __post_init__(self):
+        if not isinstance(self.control_points, int) or self.control_points < 4:
+            raise ValueError(f"control_points must be an integer >= 4, got {self.control_points!r}")
+        if not isinstance(self.nodes_per_interval, int) or self.nodes_per_interval < 1:
+            raise ValueError(f"nodes_per_interval must be a positive integer, got {self.nodes_per_interval!r}")
+        if self.backpack_model not in ("point", "rigid"):
+            raise ValueError(f"backpack_model must be 'point' or 'rigid', got {self.backpack_model!r}")
+        if not math.isfinite(self.backpack_kg) or self.backpack_kg < 0:
+            raise ValueError(f"backpack mass must be a non-negative number of kg, got {self.backpack_kg!r}")
+
+
+def point_velocity_derivatives(model, data, fid, p, J_lwa):
+    """World velocity (3,) of a frame origin and its derivatives with respect to q and v.
+
+    Built from the WORLD-frame derivatives, v_p = v_O + omega x p, because Pinocchio 4.1's
+    ``getFrameVelocityDerivatives(..., LOCAL_WORLD_ALIGNED)`` q-derivative does not match finite
+    differences of ``getFrameVelocity(..., LOCAL_WORLD_ALIGNED)`` (checked in the tests).
+    Needs ``pin.computeForwardKinematicsDerivatives`` at (q, v, a) first.
+    """
+    dvw_dq, _ = pin.getFrameVelocityDerivatives(model, data, fid, pin.WORLD)
+    vw = pin.getFrameVelocity(model, data, fid, pin.WORLD)
+    omega = vw.angular
+    vel = vw.linear + np.cross(omega, p)
+    dvel_dq = dvw_dq[:3] - _skew(p) @ dvw_dq[3:] + _skew(omega) @ J_lwa
+    return vel, dvel_dq, J_lwa
+
+
+def _skew(u):
+    return np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+
+
+@dataclass
+class Block:
+    """A group of constraint rows: ``lower <= value <= upper``."""
+
+    name: str
+    value: np.ndarray
+    jac: np.ndarray  # (rows, n_full)
+    lower: np.ndarray
+    upper: np.ndarray
+    labels: list = field(default_factory=list)
+
+
+@dataclass
+class Evaluation:
+    """Everything computed at one design point (cached by the problem)."""
+
+    x: np.ndarray
+    objective: float
+    gradient: np.ndarray
+    residual: np.ndarray
+    residual_jac: np.ndarray
+    constraints: np.ndarray
+    constraints_jac: np.ndarray
+    nodes: dict
+
+
+class WalkingProblem:
+    """The walking NLP: ``min f(x)`` s.t. ``c_lower <= c(x) <= c_upper``, ``x_lower <= x <= x_upper``.
+
+    Implements the interface of :mod:`gaitkit.sqp` (``n``, ``x_lower``, ``x_upper``,
+    ``objective``, ``objective_gradient``, ``objective_residual``, ``constraints``,
+    ``constraints_jacobian``, ``c_lower``, ``c_upper``, ``evaluate``), and also serves SciPy.
+    """
+
+    def __init__(self, gait: GaitParameters | None = None, settings: WalkingSettings | None = None):
+        self.gait_params = gait or GaitParameters()
+        self.settings = settings or WalkingSettings()
+        s = self.settings
+        from ..skeleton import REFERENCE_HEIGHT, REFERENCE_MASS
+
+        self.skeleton: Skeleton = build_skeleton(s.height or REFERENCE_HEIGHT, s.mass or REFERENCE_MASS)
+        self.gait = GaitModel(self.gait_params, self.skeleton)
+        model = load_model(height=s.height, mass=s.mass)
+        self.loads = ()
+        if s.backpack_kg > 0:
+            from ..loads import Backpack, add_backpack_mass
+
+            pack = Backpack(s.backpack_kg)
+            if s.backpack_model == "rigid":
+                model = add_backpack_mass(model, pack)
+            else:
+                self.loads = (pack,)
+        self.model = model
+        self.data = create_data(model)
+        self.kin_data = create_data(model)
+        self.cmap = CoordinateMap(model)
+        self.body_weight = pin.computeTotalMass(model) * 9.81  # N (with a rigid pack: body + pack)
+
+        T = self.gait_params.duration
+        m = s.control_points
+        self.basis = BSplineBasis(m, T)
+        n_nodes = (m - 3) * s.nodes_per_interval + 1
+        self.t_nodes = np.linspace(0.0, T, n_nodes)
+        self.B0, self.B1, self.B2 = self.basis.matrices(self.t_nodes)
+        self.modes = [self.gait.mode_at(t) for t in self.t_nodes]
+        w = np.full(n_nodes, T / (n_nodes - 1))
+        w[[0, -1]] /= 2
+        self.quad_weights = w  # trapezoid
+
+        # bounds and frozen-variable elimination
+        lo, hi = coordinate_bounds(self.skeleton, s.preset)
+        self.coord_lower, self.coord_upper = lo, hi
+        self.n_full = m * N_COORD
+        full_lo, full_hi = np.tile(lo, m), np.tile(hi, m)
+        self.free = np.flatnonzero(full_lo < full_hi)
+        self.fixed_value = np.where(full_lo == full_hi, full_lo, 0.0)
+        self.x_lower, self.x_upper = full_lo[self.free], full_hi[self.free]
+        self.n = self.free.size
+
+        self.tau_max = np.array([d.torque_max for d in DOF_TABLE[6:]])  # body DOFs, coordinate order
+        self.body_v = self.cmap.idx_v  # Pinocchio v indices of the body DOFs
+        self.frames = {name: frame_id(model, name) for name in FOOT_POINTS + (
+            "wrist_r", "wrist_l", "hip_r", "hip_l", "shoulder_r", "shoulder_l", "ankle_r", "ankle_l")}
+        self._cache: Evaluation | None = None
+        self._static = self._static_blocks()
+        self._layout = None
+        self.n_evaluations = 0
+
+    # ------------------------------------------------------------------ variables
+    def full_x(self, x: np.ndarray) -> np.ndarray:
+        """The full control-point vector (m * 55,) from the free variables (n,)."""
+        xf = self.fixed_value.copy()
+        xf[self.free] = x
+        return xf
+
+    def reduce_x(self, x_full: np.ndarray) -> np.ndarray:
+        return np.asarray(x_full, float)[self.free]
+
+    def control_points(self, x: np.ndarray) -> np.ndarray:
+        return self.full_x(x).reshape(self.settings.control_points, N_COORD)
+
+    def initial_guess(self) -> np.ndarray:
+        """The paper's start: all joint angles zero ("q = 0"), the pelvis at standing height,
+        moving forward by one step at the walking speed (free variables, clipped to bounds)."""
+        m = self.settings.control_points
+        c0 = neutral_coordinates(self.skeleton)
+        P = np.tile(c0, (m, 1))
+        L = self.gait_params.step_length
+        P[:, DOF_NAMES.index("pelvis_tx")] = np.linspace(-0.5 * L + 0.1, 0.5 * L + 0.1, m)
+        return np.clip(self.reduce_x(P.reshape(-1)), self.x_lower, self.x_upper)
+
+    # ------------------------------------------------------------------ static (linear) blocks
+    def _static_blocks(self) -> list[Block]:
+        m = self.settings.control_points
+        S, e = mirror_matrix()
+        E0, E1, _ = self.basis.endpoint_matrices()
+        L = self.gait_params.step_length
+        blocks = []
+        frozen = self.coord_lower == self.coord_upper
+        keep = [i for i in range(N_COORD) if not (frozen[i] and frozen[np.flatnonzero(S[i])[0]])]
+        for label, E, offset in (("symmetry_q", E0, L * e), ("symmetry_v", E1, 0 * e)):
+            # c(T) - S c(0) - offset = 0, with c(t) = E[row] @ P
+            jac = np.zeros((N_COORD, m, N_COORD))
+            for i in range(N_COORD):
+                jac[i, :, i] += E[1]
+                j = np.flatnonzero(S[i])[0]
+                jac[i, :, j] -= S[i, j] * E[0]
+            jac = jac.reshape(N_COORD, -1)[keep]
+            blocks.append(Block(label, np.zeros(len(keep)), jac, offset[keep], offset[keep],
+                                [f"{label}:{DOF_NAMES[i]}" for i in keep]))
+        # Eq. (34): right knee at mid-swing
+        Bm, _, _ = self.basis.matrices(np.array([self.gait_params.t_mid_swing]))
+        k = DOF_NAMES.index("knee_angle_r")
+        jac = np.zeros((1, m, N_COORD))
+        jac[0, :, k] = Bm[0]
+        blocks.append(Block("knee_mid_swing", np.zeros(1), jac.reshape(1, -1),
+                            np.array([KNEE_MID_SWING - KNEE_TOLERANCE]), np.array([KNEE_MID_SWING + KNEE_TOLERANCE]),
+                            ["knee_mid_swing:knee_angle_r"]))
+        return blocks
+
+    # ------------------------------------------------------------------ evaluation
+    def _node_jacobian(self, k: int, dy_dq, dy_dv, dy_da, c, cd, cdd) -> np.ndarray:
+        """d y / d x_full (n_out, m*55) at node k from Pinocchio-space derivatives (n_out, 55)."""
+        d_c, d_cd, d_cdd = self.cmap.chain_rule(c[k:k + 1], cd[k:k + 1], cdd[k:k + 1],
+                                                dy_dq[None], dy_dv[None], dy_da[None])
+        out = (np.einsum("oj,i->oij", d_c[0], self.B0[k]) + np.einsum("oj,i->oij", d_cd[0], self.B1[k])
+               + np.einsum("oj,i->oij", d_cdd[0], self.B2[k]))
+        return out.reshape(out.shape[0], -1)
+
+    def evaluate(self, x: np.ndarray) -> Evaluation:
+        """Objective, residual, constraints and all Jacobians at ``x`` (cached)."""
+        x = np.asarray(x, dtype=float)
+        if self._cache is not None and np.array_equal(self._cache.x, x):
+            return self._cache
+        if x.shape != (self.n,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"x must be a finite array of shape ({self.n},), got shape {x.shape}")
+        self.n_evaluations += 1
+        model, data, kd = self.model, self.data, self.kin_data
+        P = self.control_points(x)
+        c, cd, cdd = self.B0 @ P, self.B1 @ P, self.B2 @ P
+        q, v, a = self.cmap.to_pinocchio(c, cd, cdd)
+        nv = model.nv
+        zeros = np.zeros((1, nv))
+        gp = self.gait
+        blocks: list[Block] = []
+        res_rows, res_jac = [], []
+        node_out = {"tau": [], "zmp": [], "grf": [], "weights": [], "frame_ids": [], "joint_ids": [], "wrench": []}
+        tmax = self.tau_max
+        for k in range(len(self.t_nodes)):
+            mode = self.modes[k]
+            try:
+                r = two_step(model, data, q[k], v[k], a[k], mode=mode.support, loads=self.loads, derivatives=True)
+            except NoZMPError as err:
+                raise TrialPointError(f"node {k} (t = {self.t_nodes[k]:.3f} s): {err}") from err
+            for key in node_out:
+                node_out[key].append(getattr(r, key))
+            tau_b = r.tau[self.body_v]
+            jt = self._node_jacobian(k, r.dtau_dq[self.body_v], r.dtau_dv[self.body_v], r.dtau_da[self.body_v],
+                                     c, cd, cdd)
+            blocks.append(Block("torque", tau_b, jt, -tmax, tmax,
+                                [f"torque@{k}:{n}" for n in BODY_DOF_NAMES]))
+            # the ground must push (F_z > 0) for a ZMP to exist: keep a margin of MIN_FZ body weights
+            fz_jac = self._node_jacobian(k, r.dwrench_dq[2:3], r.dwrench_dv[2:3], r.dwrench_da[2:3], c, cd, cdd)
+            blocks.append(Block("vertical_grf", r.wrench[2:3] / self.body_weight, fz_jac / self.body_weight,
+                                np.array([MIN_FZ]), np.array([np.inf]), [f"vertical_grf@{k}"]))
+            sw = math.sqrt(self.quad_weights[k])
+            res_rows.append(sw * tau_b / tmax)
+            res_jac.append((sw / tmax)[:, None] * jt)
+            # ZMP in the support polygon (30)
+            G, h = polygon_halfplanes(gp.support_polygon(mode))
+            zj = self._node_jacobian(k, r.dzmp_dq[:2], r.dzmp_dv[:2], r.dzmp_da[:2], c, cd, cdd)
+            blocks.append(Block("zmp", G @ r.zmp[:2], G @ zj, np.full(len(h), -np.inf), h,
+                                [f"zmp@{k}:edge{i}" for i in range(len(h))]))
+            # kinematics of the marker points
+            pin.computeForwardKinematicsDerivatives(model, kd, q[k], v[k], a[k])
+            pin.updateFramePlacements(model, kd)
+            pos, dpos, vel, dvel_dq, dvel_dv = {}, {}, {}, {}, {}
+            for name, fid in self.frames.items():
+                pos[name] = kd.oMf[fid].translation.copy()
+                J = pin.getFrameJacobian(model, kd, fid, pin.LOCAL_WORLD_ALIGNED)[:3]
+                dpos[name] = J
+                if name in FOOT_POINTS:
+                    vel[name], dvel_dq[name], dvel_dv[name] = point_velocity_derivatives(
+                        model, kd, fid, pos[name], J)
+            # ground contact (29)
+            vals, jacs, lows, ups, labs = [], [], [], [], []
+            last = k == len(self.t_nodes) - 1
+            for name in FOOT_POINTS:
+                if name in mode.contacts and last:
+                    continue  # implied by the contacts at t = 0 and the symmetry (33): see module doc
+                if name in mode.contacts:
+                    # the second contact point of a foot drops v_x: along the foot its velocity
+                    # equals the first point's (rigid rear foot; the ball is the MTP centre)
+                    rows = [0, 1, 2, 3] if name == mode.contacts[0] or name[-1] != mode.contacts[0][-1] else [0, 2, 3]
+                    vals.append(np.concatenate([[pos[name][2]], vel[name]])[rows])
+                    jq = np.vstack([dpos[name][2:3], dvel_dq[name]])[rows]
+                    jv = np.vstack([zeros, dvel_dv[name]])[rows]
+                    jacs.append(self._node_jacobian(k, jq, jv, np.zeros((len(rows), nv)), c, cd, cdd))
+                    lows.append(np.zeros(len(rows)))
+                    ups.append(np.zeros(len(rows)))
+                    labs += [f"contact@{k}:{name}:{w}" for w in np.array(["z", "vx", "vy", "vz"])[rows]]
+                else:
+                    vals.append(pos[name][2:3])
+                    jacs.append(self._node_jacobian(k, dpos[name][2:3], zeros, zeros, c, cd, cdd))
+                    lows.append(np.zeros(1))
+                    ups.append(np.full(1, np.inf))
+                    labs.append(f"clearance@{k}:{name}")
+            blocks.append(Block("ground", np.concatenate(vals), np.vstack(jacs), np.concatenate(lows),
+                                np.concatenate(ups), labs))
+            # arm-leg coupling (31) and self-avoidance (32)
+            vals, jacs, labs = [], [], []
+            for arm, leg in (("l", "r"), ("r", "l")):
+                e1 = pos[f"wrist_{arm}"][0] - pos[f"shoulder_{arm}"][0]
+                e2 = pos[f"ankle_{leg}"][0] - pos[f"hip_{leg}"][0]
+                de1 = dpos[f"wrist_{arm}"][0] - dpos[f"shoulder_{arm}"][0]
+                de2 = dpos[f"ankle_{leg}"][0] - dpos[f"hip_{leg}"][0]
+                vals.append(e1 * e2)
+                jacs.append(self._node_jacobian(k, (e2 * de1 + e1 * de2)[None], zeros, zeros, c, cd, cdd))
+                labs.append(f"arm_leg@{k}:arm_{arm}")
+            coupling = Block("arm_leg", np.array(vals), np.vstack(jacs), np.zeros(2), np.full(2, np.inf), labs)
+            vals, jacs, labs = [], [], []
+            for side in "rl":
+                d = pos[f"wrist_{side}"] - pos[f"hip_{side}"]
+                dist = float(np.linalg.norm(d))
+                dd = (d / max(dist, 1e-12)) @ (dpos[f"wrist_{side}"] - dpos[f"hip_{side}"])
+                vals.append(dist - WRIST_RADIUS - HIP_RADIUS)
+                jacs.append(self._node_jacobian(k, dd[None], zeros, zeros, c, cd, cdd))
+                labs.append(f"self_avoidance@{k}:{side}")
+            avoid = Block("self_avoidance", np.array(vals), np.vstack(jacs), np.zeros(2), np.full(2, np.inf), labs)
+            blocks += [coupling, avoid]
+            # foot placement (35) at t = 0 and T
+            if k == 0:
+                vals, jacs, tg, labs = [], [], [], []
+                for name in mode.contacts:
+                    vals.append(pos[name][:2])
+                    jacs.append(self._node_jacobian(k, dpos[name][:2], np.zeros((2, nv)), np.zeros((2, nv)),
+                                                    c, cd, cdd))
+                    tg.append(gp.contact_target(name, mode)[:2])
+                    labs += [f"placement@{k}:{name}:{w}" for w in "xy"]
+                tg = np.concatenate(tg)
+                blocks.append(Block("placement", np.concatenate(vals), np.vstack(jacs), tg, tg, labs))
+
+        xf = self.full_x(x)
+        for b in self._static:
+            b.value = b.jac @ xf
+        blocks = blocks + self._static
+        if self._layout is None:
+            self._layout = [(b.name, b.labels) for b in blocks]
+            self.c_lower = np.concatenate([b.lower for b in blocks])
+            self.c_upper = np.concatenate([b.upper for b in blocks])
+            self.constraint_labels = [lab for b in blocks for lab in b.labels]
+        cons = np.concatenate([b.value for b in blocks])
+        cjac = np.vstack([b.jac for b in blocks])[:, self.free]
+        res = np.concatenate(res_rows)
+        rjac = np.vstack(res_jac)[:, self.free]
+        ev = Evaluation(x=x.copy(), objective=float(res @ res), gradient=2 * rjac.T @ res, residual=res,
+                        residual_jac=rjac, constraints=cons, constraints_jac=cjac,
+                        nodes={k: np.array(v_) for k, v_ in node_out.items()})
+        self._cache = ev
+        return ev
+
+    def _ensure_layout(self):
+        if self._layout is None:
+            self.evaluate(self.initial_guess())
+
+    # ------------------------------------------------------------------ NLP interface
+    @property
+    def m(self) -> int:
+        self._ensure_layout()
+        return self.c_lower.size
+
+    def objective(self, x):
+        return self.evaluate(x).objective
+
+    def objective_gradient(self, x):
+        return self.evaluate(x).gradient
+
+    def objective_residual(self, x):
+        ev = self.evaluate(x)
+        return ev.residual, ev.residual_jac
+
+    def constraints(self, x):
+        return self.evaluate(x).constraints
+
+    def constraints_jacobian(self, x):
+        return self.evaluate(x).constraints_jac
+
+    def violation(self, x) -> np.ndarray:
+        """Per-row constraint violation (>= 0), in the rows' own units."""
+        c = self.constraints(x)
+        return np.maximum(0.0, np.maximum(self.c_lower - c, c - self.c_upper))
+
+    def most_violated(self, x, count: int = 5) -> list[tuple[str, float]]:
+        viol = self.violation(x)
+        order = np.argsort(viol)[::-1][:count]
+        return [(self.constraint_labels[i], float(viol[i])) for i in order if viol[i] > 0]
+
+    def counts(self) -> dict:
+        self._ensure_layout()
+        eq = int(np.sum(self.c_lower == self.c_upper))
+        return {"variables_full": self.n_full, "variables_free": self.n, "constraints": int(self.m),
+                "equalities": eq, "inequalities": int(self.m) - eq, "nodes": len(self.t_nodes)}

@@ -1,0 +1,140 @@
+"""Predict a walking step: feasibility phase, then effort minimisation (Section 7.1).
+
+As the paper does, the problem is first solved for feasibility (constant objective) from the
+"q = 0" start (:meth:`WalkingProblem.initial_guess`), then the dynamic effort (Eq. 26) is
+minimised from that feasible point.  A user-given start skips nothing: it replaces q = 0 as the
+start of the feasibility phase (pass ``feasibility_first=False`` to optimise from it directly).
+
+Whatever happens (iteration limit, infeasibility, Ctrl-C), the result holds the best iterate,
+with ``success = False`` and ``best_iterate = True`` so that it is never mistaken for a solution.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import time
+from dataclasses import asdict, replace
+
+import numpy as np
+
+from ..gait import GaitParameters
+from ..results import FORMAT_VERSION, WalkResult, file_sha256
+from ..urdf import PROJECT_ROOT, default_urdf_path, skeleton_to_urdf
+from .output import sample_trajectory
+from .problem import WalkingProblem, WalkingSettings
+
+log = logging.getLogger("gaitkit.walking")
+
+SOLVERS = ("sqp", "slsqp", "trust-constr")
+
+
+def _urdf_record(problem: WalkingProblem) -> dict:
+    s = problem.settings
+    path = default_urdf_path()
+    if s.height is None and s.mass is None and path.is_file():
+        return {"path": str(path.relative_to(PROJECT_ROOT)), "sha256": file_sha256(path)}
+    text = skeleton_to_urdf(problem.skeleton)
+    return {"path": None, "generated_for": {"height": problem.skeleton.height, "mass": problem.skeleton.mass},
+            "sha256": hashlib.sha256(text.encode()).hexdigest()}
+
+
+def _run(problem, x0, solver: str, phase: str, sqp_settings, callback, verbose):
+    """One phase with the chosen solver; returns a plain dict."""
+    if solver == "sqp":
+        from ..sqp import SQPSettings, solve
+
+        settings = sqp_settings or SQPSettings(verbose=verbose)
+        res = solve(problem, x0, settings, phase=phase, callback=callback)
+        return {"x": np.asarray(res.x), "objective": float(problem.objective(res.x)), "success": bool(res.success),
+                "status": str(res.status), "message": str(res.message), "iterations": int(res.nit),
+                "max_violation": float(problem.violation(res.x).max()), "kkt_residual": float(res.kkt_residual),
+                "n_active": int(res.n_active), "wall_time_s": float(res.timings.get("total", np.nan)),
+                "settings": asdict(settings)}
+    from .scipy_solvers import solve_scipy
+
+    method = "SLSQP" if solver == "slsqp" else "trust-constr"
+    out = solve_scipy(problem, x0, method=method, feasibility=(phase == "feasibility"))
+    out.update(kkt_residual=float("nan"), n_active=_count_active(problem, out["x"]), settings={"method": method})
+    return out
+
+
+def _count_active(problem: WalkingProblem, x, tol: float = 1e-3) -> int:
+    c = problem.constraints(x)
+    lo, hi = problem.c_lower, problem.c_upper
+    return int(np.sum((np.abs(c - lo) <= tol) | (np.abs(c - hi) <= tol)))
+
+
+def predict_walking(gait: GaitParameters | None = None, settings: WalkingSettings | None = None, *,
+                    solver: str = "sqp", x0: np.ndarray | None = None, feasibility_first: bool = True,
+                    sqp_settings=None, verbose: bool = True, callback=None, n_samples: int = 101) -> WalkResult:
+    """Solve the one-step walking problem and return the result in memory.
+
+    Parameters
+    ----------
+    gait : speed, step length, phase fractions (default: the paper's 1.2 m/s, 0.6 m).
+    settings : discretisation, preset, subject, backpack.
+    solver : ``"sqp"`` (gaitkit's SQP on ProxSuite), ``"slsqp"`` or ``"trust-constr"`` (SciPy).
+    x0 : a start in the problem's free variables (default: the paper's q = 0 start).
+    """
+    if solver not in SOLVERS:
+        raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
+    t_start = time.perf_counter()
+    problem = WalkingProblem(gait, settings)
+    if x0 is None:
+        x0 = problem.initial_guess()
+    else:
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (problem.n,):
+            raise ValueError(f"x0 must have shape ({problem.n},), got {x0.shape}")
+    phases = []
+    interrupted = False
+    x = x0
+    try:
+        if feasibility_first:
+            log.info("phase 1: feasibility (constant objective)")
+            phases.append(dict(_run(problem, x, solver, "feasibility", sqp_settings, callback, verbose),
+                               phase="feasibility"))
+            x = phases[-1]["x"]
+        log.info("phase 2: minimise dynamic effort")
+        phases.append(dict(_run(problem, x, solver, "optimize", sqp_settings, callback, verbose), phase="optimize"))
+        x = phases[-1]["x"]
+    except KeyboardInterrupt:
+        interrupted = True
+        x = phases[-1]["x"] if phases else x0
+    last = phases[-1] if phases else {"status": "interrupted", "message": "interrupted before the first iterate",
+                                      "success": False, "iterations": 0}
+    if interrupted:
+        last = dict(last, status="interrupted", message="interrupted by the user (Ctrl-C); best iterate kept",
+                    success=False)
+    if any(p["status"] == "interrupted" for p in phases):
+        interrupted = True
+    viol = float(problem.violation(x).max())
+    success = bool(last.get("success")) and not interrupted and len(phases) == (2 if feasibility_first else 1)
+    summary = {
+        "format_version": FORMAT_VERSION,
+        "inputs": {"gait": asdict(problem.gait_params), "settings": asdict(problem.settings),
+                   "duration_s": problem.gait_params.duration, "subject": {"height": problem.skeleton.height,
+                                                                            "mass": problem.skeleton.mass}},
+        "urdf": _urdf_record(problem),
+        "solver": {"name": solver, "settings": phases[-1].get("settings") if phases else None},
+        "success": success,
+        "status": last["status"],
+        "message": last["message"],
+        "best_iterate": not success,
+        "iterations": int(sum(p.get("iterations", 0) for p in phases)),
+        "phases": [{k: v for k, v in p.items() if k not in ("x", "settings")} for p in phases],
+        "wall_time_s": time.perf_counter() - t_start,
+        "objective": float(problem.objective(x)),
+        "max_violation": viol,
+        "kkt_residual": float(last.get("kkt_residual", float("nan"))),
+        "n_active_constraints": _count_active(problem, x),
+        "most_violated": problem.most_violated(x, 10),
+        "problem": problem.counts(),
+    }
+    arrays = sample_trajectory(problem, x, n_samples)
+    arrays["x"] = x
+    return WalkResult(summary=summary, arrays=arrays)
+
+
+__all__ = ["predict_walking", "SOLVERS", "WalkingSettings", "GaitParameters", "replace"]
