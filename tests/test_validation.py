@@ -1,0 +1,283 @@
+"""Validation against a measured gait cycle: reference layout, alignment, signs, metrics, plots."""
+
+import csv
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.optimize import brentq
+
+from gaitkit.dofs import DOF_NAMES
+from gaitkit.mirror import mirror_matrix
+from gaitkit.model import create_data
+from gaitkit.presets import neutral_coordinates
+from gaitkit.results import WalkResult, save_result
+from gaitkit.root_chart import root_rotation
+from gaitkit.stride import build_strides
+from gaitkit.validation import (GRAVITY, PCT, QUANTITIES, limb_signals, load_reference, validate_result,
+                                write_validation_plots)
+from gaitkit.walking.output import sample_trajectory
+from gaitkit.walking.problem import WalkingProblem
+
+I = DOF_NAMES.index
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return WalkingProblem()
+
+
+def summary_of(problem, success):
+    g = problem.gait_params
+    return {"success": success, "status": "solved" if success else "not solved", "message": "test result",
+            "inputs": {"gait": {"speed": g.speed, "step_length": g.step_length, "alpha": g.alpha, "beta": g.beta},
+                       "subject": {"height": problem.skeleton.height, "mass": problem.skeleton.mass}}}
+
+
+def symmetric_step(problem, seed=1, n_samples=101):
+    """A step satisfying Eq. (33): the initial guess perturbed, its last two control points mirrored."""
+    S, e = mirror_matrix()
+    L = problem.gait_params.step_length
+    P = problem.control_points(problem.initial_guess()).copy()
+    m = P.shape[0]
+    rng = np.random.default_rng(seed)
+    free = np.unique(problem.free % len(DOF_NAMES))
+    scale = np.where(np.isin(free, [I("pelvis_tx"), I("pelvis_ty"), I("pelvis_tz")]), 0.01, 0.05)
+    P[: m - 2, free] += scale * rng.normal(size=(m - 2, free.size))
+    P[m - 1] = S @ P[0] + L * e
+    P[m - 2] = S @ (2 * P[0] - P[1]) + L * e
+    return sample_trajectory(problem, P.reshape(-1)[problem.free], n_samples)
+
+
+def static_step(problem, c):
+    P = np.tile(c, (problem.basis.m, 1)).reshape(-1)
+    np.testing.assert_array_equal(problem.full_x(P[problem.free]), P)
+    return sample_trajectory(problem, P[problem.free], 51)
+
+
+@pytest.fixture(scope="module")
+def converged_dir(tmp_path_factory, problem):
+    d = tmp_path_factory.mktemp("val") / "converged"
+    save_result(WalkResult(summary=summary_of(problem, True), arrays=symmetric_step(problem)), d)
+    return d
+
+
+@pytest.fixture(scope="module")
+def report(converged_dir):
+    return validate_result(converged_dir)
+
+
+def copy_reference(tmp_path):
+    ref = load_reference()
+    dst = tmp_path / "ref"
+    shutil.copytree(ref.path, dst)
+    return dst
+
+
+def rewrite_csv(path, transform):
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    rows = transform(rows)
+    with open(path, "w", newline="") as fh:
+        csv.writer(fh).writerows(rows)
+
+
+def test_packaged_reference_is_a_gait_cycle_with_weight_bearing(report):
+    ref = load_reference()
+    assert ref.path.endswith("gaitkit/data/reference/rajagopal2016_walk")
+    for name in ("README.md", "NOTICE.md", "LICENSE-Apache-2.0.txt", "meta.json"):
+        assert (Path(ref.path) / name).is_file()
+    assert "Apache" in (Path(ref.path) / "NOTICE.md").read_text()
+    for q in QUANTITIES:
+        assert ref.mean[q.key].shape == (101,) and np.all(np.isfinite(ref.mean[q.key]))
+    # impulse = weight x time: both feet carry one body weight on average over the cycle, each half of it
+    assert np.trapezoid(ref.mean["grf_vert_total_BW"], PCT) / 100 == pytest.approx(1.0, abs=0.02)
+    assert np.trapezoid(ref.mean["grf_vert_BW"], PCT) / 100 == pytest.approx(0.5, abs=0.02)
+    # stance: the foot is loaded from heel strike to about 2/3 of the cycle
+    loaded = PCT[ref.mean["grf_vert_BW"] > 0.02]
+    assert loaded[0] == 0 and loaded[-1] == 100  # heel strike at both ends
+    assert 62 < loaded[-2] < 70 and np.all(np.diff(loaded[:-1]) == 1)
+
+
+def test_wrong_layout_is_a_value_error_naming_the_missing_columns(tmp_path):
+    dst = copy_reference(tmp_path)
+    drop = {"knee_ext_mom_Nm_kg", "grf_ap_BW"}
+
+    def without(rows):
+        keep = [j for j, h in enumerate(rows[0]) if h not in drop]
+        return [[r[j] for j in keep] for r in rows]
+
+    rewrite_csv(dst / "mean.csv", without)
+    with pytest.raises(ValueError, match="mean.csv.*missing columns knee_ext_mom_Nm_kg, grf_ap_BW"):
+        load_reference(dst)
+    with pytest.raises(ValueError, match="missing columns"):
+        validate_result(tmp_path / "unused", reference=dst / "mean.csv")
+    (dst / "sd.csv").unlink()
+    with pytest.raises(FileNotFoundError, match="sd.csv"):
+        load_reference(dst)
+
+
+def test_pct_must_span_the_cycle(tmp_path):
+    dst = copy_reference(tmp_path)
+    rewrite_csv(dst / "mean.csv", lambda rows: [rows[0]] + [[str(float(r[0]) / 2)] + r[1:] for r in rows[1:]])
+    with pytest.raises(ValueError, match="pct"):
+        load_reference(dst)
+
+
+def test_symmetric_stride_limbs_agree_and_each_foot_carries_half_the_weight(report):
+    assert report.converged and "NOT CONVERGED" not in report.to_text()
+    for key in ("hip_flex_deg", "knee_flex_deg", "ankle_dorsi_deg", "pelvis_tilt_ant_deg",
+                "pelvis_obliq_up_deg", "pelvis_rot_fwd_deg"):
+        np.testing.assert_allclose(report.curves[key]["right"], report.curves[key]["left"], atol=1e-9, err_msg=key)
+    # GRF and moments agree too, except at the heel strikes (0, 50, 100 %), where they jump
+    inner = np.ones(101, bool)
+    inner[[0, 50, 100]] = False
+    for key in ("grf_vert_BW", "grf_ap_BW", "knee_ext_mom_Nm_kg"):
+        np.testing.assert_allclose(report.curves[key]["right"][inner], report.curves[key]["left"][inner], atol=1e-9)
+    # impulse = weight x time over the stride; by symmetry each foot carries half of it
+    fz = report.curves["grf_vert_BW"]["left"]
+    assert np.trapezoid(fz, PCT) / 100 == pytest.approx(0.5, abs=5e-3)
+    # the predicted stance ends at toe-off, (1 + alpha) / 2 of the cycle
+    assert report.events["stance (% cycle)"][0] == pytest.approx(60.0)
+    assert np.all(fz[(PCT > 60.5) & (PCT < 100)] == 0.0) and np.all(fz[PCT < 59.5] > 0.0) and fz[100] > 0
+    d = report.to_dict()
+    assert d["converged"] is True and {c["limb"] for c in d["comparisons"]} == {"left", "right"}
+    assert d["events"]["contralateral heel strike (% cycle)"][0] == pytest.approx(50.0)
+
+
+def test_metrics_against_a_reference_made_of_the_prediction(tmp_path, converged_dir, report):
+    """r = 1, RMSE = 0 and identical peaks against itself; a 10 % phase shift moves the peaks by 10 %."""
+    keys = list(report.curves)
+    for shift, name in ((0, "self"), (10, "shifted")):
+        d = tmp_path / name
+        d.mkdir()
+        for fname, make in (("mean.csv", lambda k: np.roll(report.curves[k]["left"][:100], shift)),
+                            ("sd.csv", lambda k: np.full(100, 0.05))):
+            with open(d / fname, "w", newline="") as fh:
+                w = csv.writer(fh)
+                w.writerow(["pct", *keys])
+                cols = [make(k) for k in keys]
+                for i in range(101):
+                    w.writerow([i, *(repr(float(c[i % 100])) for c in cols)])
+    same = validate_result(converged_dir, reference=tmp_path / "self")
+    for key in ("hip_flex_deg", "knee_flex_deg", "ankle_dorsi_deg"):
+        c = same.comparison(key)
+        assert c.r == pytest.approx(1.0, abs=1e-12) and c.rmse == pytest.approx(0.0, abs=1e-9)
+        assert c.within_sd_pct == 100.0 and c.predicted_max == c.reference_max
+    shifted = validate_result(converged_dir, reference=tmp_path / "shifted")
+    for key in ("hip_flex_deg", "knee_flex_deg"):
+        c = shifted.comparison(key)
+        assert c.rmse > 0.1 and c.r < 1.0
+        assert (c.reference_max[1] - c.predicted_max[1]) % 100 == pytest.approx(10.0)
+        assert c.reference_max[0] == pytest.approx(c.predicted_max[0], rel=1e-9)
+
+
+def crouch_on_left_leg(problem):
+    """Static single-leg crouch on a flat left foot, trunk leaning forward."""
+    model, data, zero = problem.model, create_data(problem.model), np.zeros(55)
+    c = neutral_coordinates(problem.skeleton).copy()
+    c[I("ankle_angle_l")], c[I("knee_angle_l")], c[I("pelvis_tilt")] = np.radians(15), np.radians(30), -0.4
+    c[I("hip_adduction_r")], c[I("hip_flexion_r")] = -0.1, 0.3
+
+    def feet(c):
+        q = problem.cmap.to_pinocchio(c, zero, zero)[0]
+        pin.framesForwardKinematics(model, data, q)
+        return [data.oMf[model.getFrameId(n)].translation.copy() for n in ("heel_l", "ball_l")]
+
+    def tilt(h):
+        c[I("hip_flexion_l")] = h
+        heel, ball = feet(c)
+        return heel[2] - ball[2]
+
+    c[I("hip_flexion_l")] = brentq(tilt, -1.0, 1.5)  # the sole level
+    c[I("pelvis_ty")] -= feet(c)[0][2]
+    return c
+
+
+def test_moment_signs_follow_the_lever_arm_of_the_ground_reaction(problem):
+    """Static stance: the GRF (body weight at the COM's projection) behind the knee needs knee
+    extensors, in front of the ankle plantarflexors, in front of the hip hip extensors; the
+    internal moments are about BW x lever arm (less the distal segments' weight)."""
+    c = crouch_on_left_leg(problem)
+    arrays = static_step(problem, c)
+    stride = build_strides(arrays, step_length=problem.gait_params.step_length, model=problem.model)
+    mass = problem.skeleton.mass
+    sig = limb_signals(stride, "left", mass)
+    model, data = problem.model, create_data(problem.model)
+    k = int(np.argmin(np.abs(stride.t - 0.5 * problem.gait_params.t_heel_off)))  # single support, left heel
+    assert problem.gait.mode_at(stride.t[k]).name == "ss_rear"
+    pin.forwardKinematics(model, data, stride.q[k])
+    x = {n: data.oMi[model.getJointId(n)].translation[0] for n in ("hip_flexion_l", "knee_angle_l", "ankle_angle_l")}
+    cop = stride.zmp[k, 0]
+    bw = mass * GRAVITY
+    assert stride.grf_left[k, 2] == pytest.approx(bw, rel=1e-6)
+    expect = {"ankle_pf_mom_Nm_kg": (bw * (cop - x["ankle_angle_l"]) / mass, 0.1),
+              "knee_ext_mom_Nm_kg": (bw * (x["knee_angle_l"] - cop) / mass, 0.1),
+              "hip_flex_mom_Nm_kg": (bw * (x["hip_flexion_l"] - cop) / mass, 0.25)}
+    assert x["knee_angle_l"] - cop > 0.03 and cop - x["ankle_angle_l"] > 0.03 and cop - x["hip_flexion_l"] > 0.03
+    for key, (approx, rel) in expect.items():
+        assert np.sign(sig[key][k]) == np.sign(approx), key
+        assert sig[key][k] == pytest.approx(approx, rel=rel), key
+    # the same pose on the right leg (the mirrored step) gives the same right-limb moments
+    k2 = k + len(arrays["t"]) - 1
+    right = limb_signals(stride, "right", mass)
+    for key in expect:
+        assert right[key][k2] == pytest.approx(sig[key][k], rel=1e-9, abs=1e-12)
+
+
+def test_pelvis_signs_follow_the_hemipelvis_positions(problem):
+    c = neutral_coordinates(problem.skeleton).copy()
+    c[I("pelvis_tilt")], c[I("pelvis_list")], c[I("pelvis_rotation")] = -0.1, 0.08, 0.12
+    stride = build_strides(static_step(problem, c), step_length=0.6, model=problem.model)
+    mass = problem.skeleton.mass
+    left, right = limb_signals(stride, "left", mass), limb_signals(stride, "right", mass)
+    data = create_data(problem.model)
+    pin.forwardKinematics(problem.model, data, stride.q[0])
+    hip = {s: data.oMi[problem.model.getJointId(f"hip_flexion_{s}")].translation for s in "lr"}
+    # obliquity: the higher hemipelvis is "up"
+    assert np.sign(left["pelvis_obliq_up_deg"][0]) == np.sign(hip["l"][2] - hip["r"][2]) != 0
+    assert right["pelvis_obliq_up_deg"][0] == pytest.approx(-left["pelvis_obliq_up_deg"][0])
+    # rotation: the hemipelvis ahead is "forward"
+    assert np.sign(right["pelvis_rot_fwd_deg"][0]) == np.sign(hip["r"][0] - hip["l"][0]) != 0
+    # anterior tilt: the pelvis' forward axis points down
+    forward = root_rotation(stride.coordinates[0, :6]) @ [1.0, 0.0, 0.0]
+    assert left["pelvis_tilt_ant_deg"][0] > 0 and forward[2] < 0
+    assert left["pelvis_tilt_ant_deg"][0] == pytest.approx(np.degrees(0.1))
+    # the second step is the mirror image: at T the roles of the limbs swap
+    k = len(stride.t) // 2 + 1
+    assert left["pelvis_obliq_up_deg"][k] == pytest.approx(right["pelvis_obliq_up_deg"][0])
+
+
+def test_non_converged_result_is_reported_prominently(tmp_path, problem):
+    d = tmp_path / "sample"
+    arrays = sample_trajectory(problem, problem.initial_guess(), 101)
+    save_result(WalkResult(summary=summary_of(problem, False), arrays=arrays), d)
+    rep = validate_result(d)
+    text = rep.to_text()
+    first = text.splitlines()[:3]
+    assert any("NOT CONVERGED" in line for line in first) and text.rstrip().endswith("!" * 100)
+    assert "not solved" in first[1]
+    assert rep.to_dict()["converged"] is False
+    # the comparison is still made
+    assert rep.comparison("grf_vert_BW").r == pytest.approx(rep.comparison("grf_vert_BW").r)
+    paths = write_validation_plots(rep, d)
+    assert paths[0].name == "validation_overview.png"
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000 for p in paths)
+    assert len(paths) == 1 + len(rep.curves)
+    with pytest.raises(FileExistsError):
+        write_validation_plots(rep, d, overwrite=False)
+
+
+def test_lowpass_keeps_the_mean_force(converged_dir, report):
+    filtered = validate_result(converged_dir, lowpass_hz=8.0)
+    for key in ("grf_vert_BW", "grf_ap_BW"):
+        raw, smooth = report.curves[key]["left"], filtered.curves[key]["left"]
+        # a low-pass filter passes the mean (DC gain 1) of the periodic stride
+        assert np.trapezoid(smooth, PCT) == pytest.approx(np.trapezoid(raw, PCT), abs=0.01 * 100)
+        assert np.abs(np.diff(smooth)).max() < np.abs(np.diff(raw)).max()
+    np.testing.assert_array_equal(filtered.curves["knee_flex_deg"]["left"], report.curves["knee_flex_deg"]["left"])
+    assert "8 Hz" in filtered.to_text()
+    with pytest.raises(ValueError, match="lowpass_hz"):
+        validate_result(converged_dir, lowpass_hz=500.0)
