@@ -114,6 +114,54 @@ def _cmd_walk(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from .export import export_result
+
+    for path in export_result(args.directory, args.format, force=args.force, n_strides=args.strides):
+        print(f"wrote {path}")
+    return 0
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from .validation import validate_result, write_validation_plots
+
+    report = validate_result(args.directory, reference=args.reference, lowpass_hz=args.lowpass)
+    print(report.to_text())
+    for path in write_validation_plots(report, args.directory):
+        print(f"wrote {path}")
+    out = Path(args.directory) / "validation.json"
+    out.write_text(json.dumps(report.to_dict(), indent=2, default=float) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from .plots import plot_result
+
+    for path in plot_result(args.directory, show=args.show):
+        print(f"wrote {path}")
+    return 0
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from .replay import view_result
+
+    out = view_result(args.directory, html=args.html, loop=not args.once)
+    if args.html:
+        print(f"wrote {out}")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from .report import write_report
+
+    print(f"wrote {write_report(args.directory)}")
+    return 0
+
+
 def _positive_float(label: str):
     def parse(text: str) -> float:
         try:
@@ -159,7 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--force", action="store_true", help="overwrite an existing result directory")
     w.add_argument("--solver", choices=SOLVERS, default="sqp", help="optimiser (default %(default)s)")
     w.add_argument("--control-points", type=int, default=6, help="B-spline control points per DOF (default %(default)s)")
-    w.add_argument("--nodes-per-interval", type=int, default=4,
+    w.add_argument("--nodes-per-interval", type=int, default=2,
                    help="constraint nodes per knot interval (default %(default)s)")
     w.add_argument("--max-iterations", type=int, default=None, help="SQP iteration limit per phase")
     w.add_argument("--backpack", default=None, help="backpack load, e.g. 20lb or 9kg (default none)")
@@ -169,6 +217,35 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--mass", type=_positive_float("--mass"), default=None, help="subject body mass in kg")
     w.add_argument("--quiet", action="store_true", help="no iteration table")
     w.set_defaults(func=_cmd_walk)
+
+    e = sub.add_parser("export", help="write OpenSim .mot files or tidy CSV of a result's stride")
+    e.add_argument("directory", help="result directory (from gaitkit walk)")
+    e.add_argument("--format", choices=("mot", "csv"), default="mot", help="file format (default %(default)s)")
+    e.add_argument("--strides", type=int, default=1, help="number of strides (default %(default)s)")
+    e.add_argument("--force", action="store_true", help="overwrite existing export files")
+    e.set_defaults(func=_cmd_export)
+
+    v = sub.add_parser("validate", help="compare a predicted stride with measured walking")
+    v.add_argument("directory", help="result directory (from gaitkit walk)")
+    v.add_argument("--reference", default=None,
+                   help="measured gait cycle directory or mean.csv (default: the shipped Rajagopal 2016 data)")
+    v.add_argument("--lowpass", type=float, default=None, help="low-pass the prediction at this frequency (Hz)")
+    v.set_defaults(func=_cmd_validate)
+
+    pl = sub.add_parser("plot", help="paper-style figures of a result (PNG files in DIR/plots/)")
+    pl.add_argument("directory", help="result directory (from gaitkit walk)")
+    pl.add_argument("--show", action="store_true", help="also show the figures in a window")
+    pl.set_defaults(func=_cmd_plot)
+
+    vw = sub.add_parser("view", help="replay the stride in meshcat in the browser (or write a self-contained HTML page)")
+    vw.add_argument("directory", help="result directory (from gaitkit walk)")
+    vw.add_argument("--html", default=None, help="write the animation to this HTML file instead of serving it")
+    vw.add_argument("--once", action="store_true", help="play once instead of looping")
+    vw.set_defaults(func=_cmd_view)
+
+    rp = sub.add_parser("report", help="one HTML page with inputs, solver summary, plots, validation and the replay")
+    rp.add_argument("directory", help="result directory (from gaitkit walk)")
+    rp.set_defaults(func=_cmd_report)
     return parser
 
 
@@ -183,7 +260,7 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # e.g. `gaitkit model | head`
         sys.stderr.close()
         return 0
-    except (UserError, ValueError, KeyError, FileNotFoundError) as exc:
+    except (UserError, ValueError, KeyError, FileNotFoundError, FileExistsError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"gaitkit: error: {msg}", file=sys.stderr)
         return 2

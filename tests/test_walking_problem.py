@@ -95,7 +95,7 @@ def test_constraint_jacobian_matches_finite_differences(small_problem, trial_poi
     ev = p.evaluate(x)
     rows = np.array([i for i, lab in enumerate(p.constraint_labels) if lab.split("@")[0].split(":")[0] == block])
     assert rows.size > 0
-    J, fd = ev.constraints_jac[rows], fd_jacobian[rows]
+    J, fd = ev.constraints_jacobian[rows], fd_jacobian[rows]
     scale = max(1.0, np.abs(fd).max())
     np.testing.assert_allclose(J, fd, atol=1e-5 * scale, rtol=0)
 
@@ -116,8 +116,9 @@ def test_problem_size_at_the_papers_discretisation():
     counts = p.counts()
     assert counts["variables_full"] == 330  # 55 DOFs x 6 control points, as in the paper
     assert counts["variables_free"] == 330 - 19 * 6  # frozen DOFs eliminated
-    assert 800 <= counts["constraints"] <= 1200  # the paper: 1036
-    assert counts["nodes"] == 13
+    assert counts["nodes"] == 7
+    dense = WalkingProblem(settings=WalkingSettings(nodes_per_interval=4)).counts()
+    assert 800 <= dense["constraints"] <= 1200  # the paper: 1036 (13 nodes)
 
 
 def test_bad_settings():

@@ -10,9 +10,10 @@ coordinate stays between its smallest and largest control point, so the bounds h
 not only at the nodes (slightly conservative).
 
 Time-dependent constraints are imposed on a uniform grid of ``n_nodes`` points including t = 0
-and t = T, by default 4 per knot interval (denser than the knots, Section 6):
+and t = T, by default 2 per knot interval (denser than the knots, Section 6):
 
-- torque limits (28): the real torques of the 49 body DOFs in [-|tau|max, |tau|max];
+- torque limits (28): the real torques of the 49 body DOFs in [-|tau|max, |tau|max] (rows
+  divided by |tau|max, so a row's unit is the DOF's strength);
 - ground contact (29): each contacting point of the node's mode (Table II) at height 0 with zero
   velocity (4 equalities); every other foot point at height >= 0;
 - dynamic balance (30): the ZMP inside the mode's support polygon (one row per edge);
@@ -76,6 +77,12 @@ class WalkingSettings:
     ----------
     control_points : m, control points per coordinate (the paper: 6).
     nodes_per_interval : constraint/quadrature nodes per knot interval (grid denser than knots).
+        The default 2 (knots and mid-points: 7 nodes for m = 6) keeps the stance-foot contact
+        equalities (about 7 per node) fewer than the spline parameters that move that foot
+        (pelvis and leg: 13 coordinates x m control points, less the symmetry rows); a denser
+        grid over-determines them at m = 6 and the problem becomes infeasible (measured: 13
+        nodes left a violation of 0.27 m/s in heel velocity).  Use more control points with
+        more nodes.
     preset : activity preset (``gait`` freezes as the paper does).
     height, mass : the subject (default the paper's 50th-percentile male).
     backpack_kg : backpack mass (0: none), applied as the paper's point load.
@@ -83,7 +90,7 @@ class WalkingSettings:
     """
 
     control_points: int = 6
-    nodes_per_interval: int = 4
+    nodes_per_interval: int = 2
     preset: str = "gait"
     height: float | None = None
     mass: float | None = None
@@ -139,11 +146,11 @@ class Evaluation:
 
     x: np.ndarray
     objective: float
-    gradient: np.ndarray
+    objective_gradient: np.ndarray
     residual: np.ndarray
-    residual_jac: np.ndarray
+    residual_jacobian: np.ndarray
     constraints: np.ndarray
-    constraints_jac: np.ndarray
+    constraints_jacobian: np.ndarray
     nodes: dict
 
 
@@ -208,6 +215,9 @@ class WalkingProblem:
         self._static = self._static_blocks()
         self._layout = None
         self.n_evaluations = 0
+        #: at a trial point without a ZMP, return NaN (solvers backtrack) instead of raising
+        self.nan_on_free_fall = True
+        self._ensure_layout()  # fixes the constraint rows (c_lower, c_upper, labels)
 
     # ------------------------------------------------------------------ variables
     def full_x(self, x: np.ndarray) -> np.ndarray:
@@ -294,13 +304,16 @@ class WalkingProblem:
             try:
                 r = two_step(model, data, q[k], v[k], a[k], mode=mode.support, loads=self.loads, derivatives=True)
             except NoZMPError as err:
-                raise TrialPointError(f"node {k} (t = {self.t_nodes[k]:.3f} s): {err}") from err
+                if not self.nan_on_free_fall or self._layout is None:
+                    raise TrialPointError(f"node {k} (t = {self.t_nodes[k]:.3f} s): {err}") from err
+                return self._undefined(x)
             for key in node_out:
                 node_out[key].append(getattr(r, key))
             tau_b = r.tau[self.body_v]
             jt = self._node_jacobian(k, r.dtau_dq[self.body_v], r.dtau_dv[self.body_v], r.dtau_da[self.body_v],
                                      c, cd, cdd)
-            blocks.append(Block("torque", tau_b, jt, -tmax, tmax,
+            # rows scaled by |tau|max: the limit is [-1, 1] and the tolerance relative to the strength
+            blocks.append(Block("torque", tau_b / tmax, jt / tmax[:, None], -np.ones_like(tmax), np.ones_like(tmax),
                                 [f"torque@{k}:{n}" for n in BODY_DOF_NAMES]))
             # the ground must push (F_z > 0) for a ZMP to exist: keep a margin of MIN_FZ body weights
             fz_jac = self._node_jacobian(k, r.dwrench_dq[2:3], r.dwrench_dv[2:3], r.dwrench_da[2:3], c, cd, cdd)
@@ -392,13 +405,25 @@ class WalkingProblem:
             self.c_lower = np.concatenate([b.lower for b in blocks])
             self.c_upper = np.concatenate([b.upper for b in blocks])
             self.constraint_labels = [lab for b in blocks for lab in b.labels]
+            self.n_residuals = sum(r_.size for r_ in res_rows)
         cons = np.concatenate([b.value for b in blocks])
         cjac = np.vstack([b.jac for b in blocks])[:, self.free]
         res = np.concatenate(res_rows)
         rjac = np.vstack(res_jac)[:, self.free]
-        ev = Evaluation(x=x.copy(), objective=float(res @ res), gradient=2 * rjac.T @ res, residual=res,
-                        residual_jac=rjac, constraints=cons, constraints_jac=cjac,
+        ev = Evaluation(x=x.copy(), objective=float(res @ res), objective_gradient=2 * rjac.T @ res, residual=res,
+                        residual_jacobian=rjac, constraints=cons, constraints_jacobian=cjac,
                         nodes={k: np.array(v_) for k, v_ in node_out.items()})
+        self._cache = ev
+        return ev
+
+    def _undefined(self, x: np.ndarray) -> Evaluation:
+        """The evaluation at a point where the dynamics are undefined (no ZMP at some node):
+        NaN values, so that a line search rejects the point and backtracks."""
+        nan = np.full(self.c_lower.size, np.nan)
+        ev = Evaluation(x=x.copy(), objective=float("nan"), objective_gradient=np.full(self.n, np.nan),
+                        residual=np.full(self.n_residuals, np.nan),
+                        residual_jacobian=np.full((self.n_residuals, self.n), np.nan), constraints=nan,
+                        constraints_jacobian=np.full((nan.size, self.n), np.nan), nodes={})
         self._cache = ev
         return ev
 
@@ -416,17 +441,17 @@ class WalkingProblem:
         return self.evaluate(x).objective
 
     def objective_gradient(self, x):
-        return self.evaluate(x).gradient
+        return self.evaluate(x).objective_gradient
 
     def objective_residual(self, x):
         ev = self.evaluate(x)
-        return ev.residual, ev.residual_jac
+        return ev.residual, ev.residual_jacobian
 
     def constraints(self, x):
         return self.evaluate(x).constraints
 
     def constraints_jacobian(self, x):
-        return self.evaluate(x).constraints_jac
+        return self.evaluate(x).constraints_jacobian
 
     def violation(self, x) -> np.ndarray:
         """Per-row constraint violation (>= 0), in the rows' own units."""
