@@ -1,0 +1,429 @@
+"""QP subproblems of the SQP method, solved by ProxSuite's dense ProxQP.
+
+Normal subproblem at ``x`` (Hessian ``H``, gradient ``g``, constraints ``c``,
+Jacobian ``J``)::
+
+    min_d  0.5 d^T H d + g^T d
+    s.t.   A d = b          equality rows E  (c_lower == c_upper):   b = c_lower[E] - c[E]
+           l <= C d <= u    inequality rows I:  l = c_lower[I] - c[I],  u = c_upper[I] - c[I]
+           x_lower - x <= d <= x_upper - x    (ProxQP box constraints)
+
+Both QP objects are built once (dimensions are fixed) and then ``update``-d and
+warm-started from the previous result.
+
+Elastic subproblem (linearisation inconsistent). Rows are relaxed in two ways,
+so that ``d = 0`` is always feasible and the QP always has a solution:
+
+* **l1 slacks** (SNOPT's elastic mode) on a set ``S`` of rows: one ``s_i >= 0``
+  per row with the exact l1 penalty ``rho * s_i``; a finite lower bound becomes
+  ``J_i d + s_i >= c_lower_i - c_i``, a finite upper bound
+  ``J_i d - s_i <= c_upper_i - c_i`` (an equality gets both, so ``s_i`` is the
+  absolute residual: the ``v + w`` split with one variable, as at most one of
+  ``v, w`` is positive at a solution);
+* **uniform relaxation** (Powell's) of the remaining violated rows ``R``: one
+  ``tau in [0, 1]``, ``J_i d + tau p_i >= c_lower_i - c_i``,
+  ``J_i d - tau q_i <= c_upper_i - c_i`` (``p, q``: violation of the lower/upper
+  bound at ``x``), penalised by ``rho * tau * sum_R (p + q)``, an upper bound of
+  their linearised l1 violation.
+
+Rows in neither set stay hard (they are satisfied at ``x``). The dense QP has
+``n + |S| + 1`` variables, and ProxQP's cost grows with the cube of that, so
+``S`` is capped: with ``m <= elastic_max_slacks`` every row gets a slack (pure
+SNOPT elastic mode); otherwise ``S`` is the most violated rows, at most
+``elastic_max_slacks``, in QP objects sized to powers of two (each built once,
+lazily, then updated). ``elastic_mode="l1"`` forces slacks on all rows,
+``"uniform"`` uses ``tau`` alone (``n + 1`` variables).
+
+ProxQP 0.8 quirks handled here: it may report ``PRIMAL_INFEASIBLE`` for a
+feasible QP and ``MAX_ITER_REACHED`` (or even ``SOLVED`` stops far from
+feasibility) for an infeasible one, so consistency is decided from recomputed
+residuals; with box constraints ``results.z`` has ``n_in + n`` entries (the box
+multipliers last) while ``solve(x, y, z)`` only accepts ``n_in``, so warm starts
+use the previous-result modes of ``settings.initial_guess``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import proxsuite
+
+from .merit import violation
+from .problem import ProblemData
+from .settings import SQPSettings
+
+__all__ = ["QPStep", "SubproblemSolver"]
+
+_OUT = proxsuite.proxqp.QPSolverOutput
+_STATUS = {
+    _OUT.PROXQP_SOLVED: "solved",
+    _OUT.PROXQP_MAX_ITER_REACHED: "max_iter",
+    _OUT.PROXQP_PRIMAL_INFEASIBLE: "primal_infeasible",
+    _OUT.PROXQP_DUAL_INFEASIBLE: "dual_infeasible",
+    _OUT.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE: "closest_feasible",
+    _OUT.PROXQP_NOT_RUN: "not_run",
+}
+
+_BACKENDS = {
+    "primal-dual": proxsuite.proxqp.dense.DenseBackend.PrimalDualLDLT,
+    "primal": proxsuite.proxqp.dense.DenseBackend.PrimalLDLT,
+    "automatic": proxsuite.proxqp.dense.DenseBackend.Automatic,
+}
+
+_IG = proxsuite.proxqp.InitialGuess
+_WARM_STARTS = {
+    "previous-reset": _IG.COLD_START_WITH_PREVIOUS_RESULT,
+    "previous": _IG.WARM_START_WITH_PREVIOUS_RESULT,
+    "none": _IG.EQUALITY_CONSTRAINED_INITIAL_GUESS,
+}
+_SLACK_CURVATURE = 1e-3   # relative to rho, see _ElasticQP.solve
+
+
+@dataclass(frozen=True)
+class QPStep:
+    """Solution of one QP subproblem.
+
+    Attributes
+    ----------
+    d : ndarray, shape (n,)
+        Step (clipped into the variable bounds).
+    y : ndarray, shape (m,)
+        Constraint multipliers (``< 0`` lower bound active, ``> 0`` upper).
+    z : ndarray, shape (n,)
+        Bound multipliers, same convention.
+    iterations : int
+        ProxQP iterations.
+    status : str
+        ProxQP status (``solved``, ``max_iter``, ``primal_infeasible``, ...).
+    lin_max, lin_l1 : float
+        Max and l1 violation of the linearised constraints ``c + J d``
+        (recomputed, not taken from ProxQP).
+    elastic : bool
+        From the elastic QP.
+    finite : bool
+        ``d, y, z`` are finite.
+    """
+
+    d: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    iterations: int
+    status: str
+    lin_max: float
+    lin_l1: float
+    elastic: bool
+    finite: bool
+
+
+def _configure(qp, settings: SQPSettings) -> None:
+    s = qp.settings
+    s.eps_abs = settings.qp_eps_abs
+    s.eps_rel = 0.0
+    # ProxQP's default stopping test ignores complementarity; near a degenerate
+    # solution that leaves active rows ~1e-11 off their bounds and makes d an
+    # ascent direction. The duality-gap test closes it.
+    s.check_duality_gap = True
+    s.eps_duality_gap_abs = settings.qp_eps_abs
+    s.eps_duality_gap_rel = 0.0
+    s.max_iter = settings.qp_max_iterations
+    s.verbose = False
+    s.compute_timings = False
+    s.initial_guess = proxsuite.proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
+
+
+class _Holder:
+    """A ProxQP dense QP built once, initialised on first use, then updated + warm-started."""
+
+    def __init__(self, n: int, n_eq: int, n_in: int, settings: SQPSettings) -> None:
+        backend = _BACKENDS[settings.qp_backend]
+        self.qp = proxsuite.proxqp.dense.QP(n, n_eq, n_in, True, dense_backend=backend)
+        _configure(self.qp, settings)
+        self.update_preconditioner = settings.qp_update_preconditioner
+        self.next_guess = _WARM_STARTS[settings.qp_warm_start]
+        self.initialised = False
+        self.warm = False
+
+    def run(self, H, g, A, b, C, l, u, lb, ub, cold: bool = False):
+        qp = self.qp
+        if cold:
+            qp.settings.initial_guess = _IG.EQUALITY_CONSTRAINED_INITIAL_GUESS
+        self.warm = (self.initialised and not cold
+                     and self.next_guess != _IG.EQUALITY_CONSTRAINED_INITIAL_GUESS)
+        if not self.initialised:
+            qp.init(H, g, A, b, C, l, u, lb, ub)
+            self.initialised = True
+        else:
+            qp.update(H, g, A, b, C, l, u, lb, ub,
+                      update_preconditioner=self.update_preconditioner)
+        qp.solve()
+        qp.settings.initial_guess = self.next_guess
+        return qp.results
+
+    def rerun_vectors(self, b, l, u):
+        """Re-solve with new constraint right-hand sides only (same matrices)."""
+        self.qp.update(b=b, l=l, u=u, update_preconditioner=False)
+        self.qp.solve()
+        return self.qp.results
+
+
+class SubproblemSolver:
+    """Normal, elastic and second-order-correction QPs of one SQP run.
+
+    Parameters
+    ----------
+    data : ProblemData
+        Dimensions, bounds and the equality/inequality row split.
+    settings : SQPSettings
+
+    Attributes
+    ----------
+    time : float
+        Seconds spent in ProxQP (init, update, solve).
+    elastic_mode : {"l1", "capped", "uniform"}
+        Resolved elastic formulation (see :meth:`solve_elastic`).
+    """
+
+    def __init__(self, data: ProblemData, settings: SQPSettings) -> None:
+        self.data, self.settings = data, settings
+        n, eq, ineq = data.n, data.eq, data.ineq
+        self._normal = _Holder(n, eq.size, ineq.size, settings)
+        self._elastic: dict[tuple, _ElasticQP] = {}
+        self.time = 0.0
+        self.feasibility_tolerance = max(0.1 * settings.tol_feasibility, 100 * settings.qp_eps_abs)
+        rows = np.union1d(eq, ineq)
+        self._rows = rows
+        self._lower_rows = rows[np.isfinite(data.c_lower[rows])]
+        self._upper_rows = rows[np.isfinite(data.c_upper[rows])]
+        mode = settings.elastic_mode
+        if mode == "auto":
+            mode = "l1" if rows.size <= settings.elastic_max_slacks else "capped"
+        self.elastic_mode = mode
+        self._last: tuple | None = None   # (c, J, x, lb, ub) of the last normal solve (SOC)
+
+    # -- normal ------------------------------------------------------------------------
+    def _bounds(self, c: np.ndarray):
+        d = self.data
+        eq, ineq = d.eq, d.ineq
+        b = d.c_lower[eq] - c[eq] if eq.size else None
+        if ineq.size:
+            l, u = d.c_lower[ineq] - c[ineq], d.c_upper[ineq] - c[ineq]
+        else:
+            l = u = None
+        return b, l, u
+
+    @property
+    def warm_started(self) -> bool:
+        """Whether the last normal QP solve was warm-started."""
+        return self._normal.warm
+
+    def solve(self, H: np.ndarray, g: np.ndarray, c: np.ndarray, J: np.ndarray,
+              x: np.ndarray, cold: bool = False, polish: bool = False) -> QPStep:
+        """Solve the normal QP at ``x``.
+
+        Parameters
+        ----------
+        H : ndarray, shape (n, n)
+        g : ndarray, shape (n,)
+        c : ndarray, shape (m,)
+        J : ndarray, shape (m, n)
+        x : ndarray, shape (n,)
+        cold : bool
+            Start ProxQP from its equality-constrained initial guess instead of
+            the previous solution.
+        polish : bool
+            Solve to ``1e-3 * qp_eps_abs`` (floored at 1e-14) for this call.
+        """
+        d = self.data
+        t0 = time.perf_counter()
+        try:
+            A = J[d.eq] if d.eq.size else None
+            C = J[d.ineq] if d.ineq.size else None
+            b, l, u = self._bounds(c)
+            lb, ub = d.x_lower - x, d.x_upper - x
+            settings = self._normal.qp.settings
+            if polish:
+                settings.eps_abs = max(1e-3 * self.settings.qp_eps_abs, 1e-14)
+            try:
+                res = self._normal.run(H, g, A, b, C, l, u, lb, ub, cold=cold)
+            finally:
+                settings.eps_abs = self.settings.qp_eps_abs
+            self._last = (c, J, x, lb, ub)
+            return self._unpack(res, c, J, lb, ub, elastic=False)
+        finally:
+            self.time += time.perf_counter() - t0
+
+    def solve_correction(self, c_shifted: np.ndarray) -> QPStep:
+        """Second-order correction: re-solve the last normal QP with ``c`` replaced.
+
+        Parameters
+        ----------
+        c_shifted : ndarray, shape (m,)
+            ``c(x + d) - J d``: the constraints re-linearised at the trial point.
+        """
+        _, J, x, lb, ub = self._last
+        t0 = time.perf_counter()
+        try:
+            b, l, u = self._bounds(c_shifted)
+            res = self._normal.rerun_vectors(b, l, u)
+            return self._unpack(res, c_shifted, J, lb, ub, elastic=False)
+        finally:
+            self.time += time.perf_counter() - t0
+
+    def _unpack(self, res, c, J, lb, ub, elastic: bool) -> QPStep:
+        data = self.data
+        dvec = np.clip(np.array(res.x[: data.n]), lb, ub)
+        y = np.zeros(data.m)
+        n_in = data.ineq.size
+        if data.eq.size:
+            y[data.eq] = res.y
+        if n_in:
+            y[data.ineq] = res.z[:n_in]
+        z = np.array(res.z[n_in:n_in + data.n])
+        return self._step(res, dvec, y, z, c, J, elastic)
+
+    def _step(self, res, dvec, y, z, c, J, elastic) -> QPStep:
+        data = self.data
+        finite = bool(np.isfinite(dvec).all() and np.isfinite(y).all() and np.isfinite(z).all())
+        if finite and data.m:
+            lin_max, lin_l1 = violation(c + J @ dvec, data.c_lower, data.c_upper)
+        else:
+            lin_max = lin_l1 = 0.0 if finite else np.inf
+        return QPStep(d=dvec, y=y, z=z, iterations=int(res.info.iter),
+                      status=_STATUS.get(res.info.status, str(res.info.status)),
+                      lin_max=lin_max, lin_l1=lin_l1, elastic=elastic, finite=finite)
+
+    def consistent(self, step: QPStep) -> bool:
+        """Whether a normal QP step satisfies its linearised constraints.
+
+        Recomputed residuals are trusted over ProxQP's status, except that a
+        reported infeasibility always counts as inconsistent.
+        """
+        if not step.finite or step.status in ("primal_infeasible", "dual_infeasible"):
+            return False
+        return step.lin_max <= self.feasibility_tolerance
+
+    # -- elastic -----------------------------------------------------------------------
+    def solve_elastic(self, H: np.ndarray, g: np.ndarray, c: np.ndarray, J: np.ndarray,
+                      x: np.ndarray, rho: float, mode: str | None = None) -> QPStep:
+        """Solve the elastic QP (always feasible), see module docstring.
+
+        Parameters
+        ----------
+        H, g, c, J, x
+            As in :meth:`solve`.
+        rho : float
+            Elastic penalty weight.
+        mode : {"l1", "uniform", "capped"}, optional
+            ``"l1"``: slacks on all rows; ``"uniform"``: ``tau`` only;
+            ``"capped"``: slacks on at most ``elastic_max_slacks`` most violated
+            rows, ``tau`` for the rest. Default: :attr:`elastic_mode`.
+        """
+        mode = self.elastic_mode if mode is None else mode
+        t0 = time.perf_counter()
+        try:
+            data = self.data
+            rows = self._rows
+            dist = (np.maximum(data.c_lower[rows] - c[rows], 0.0)
+                    + np.maximum(c[rows] - data.c_upper[rows], 0.0))
+            if mode == "l1":
+                slack_rows, capacity = rows, rows.size
+            elif mode == "uniform":
+                slack_rows, capacity = rows[:0], 0
+            else:
+                violated = np.flatnonzero(dist > 0)
+                cap = self.settings.elastic_max_slacks
+                if violated.size > cap:
+                    violated = violated[np.argsort(-dist[violated], kind="stable")[:cap]]
+                slack_rows = rows[np.sort(violated)]
+                capacity = min(_bucket(slack_rows.size), max(cap, 1))
+            key = (mode, capacity)
+            qp = self._elastic.get(key)
+            if qp is None:
+                qp = self._elastic[key] = _ElasticQP(self.data, self._lower_rows,
+                                                     self._upper_rows, capacity, self.settings)
+            res, dvec, y, z = qp.solve(H, g, c, J, x, rho, slack_rows)
+            return self._step(res, dvec, y, z, c, J, elastic=True)
+        finally:
+            self.time += time.perf_counter() - t0
+
+
+def _bucket(k: int) -> int:
+    """Smallest power of two >= max(k, 16)."""
+    return 1 << max(4, int(k - 1).bit_length())
+
+
+class _ElasticQP:
+    """Elastic QP with ``capacity`` slack columns and one ``tau`` column, preallocated.
+
+    Variables ``(d, s, tau)``; rows: the constraints' finite lower bounds, then
+    their finite upper bounds. Unused slacks and an unused ``tau`` are fixed to 0
+    by their box.
+    """
+
+    def __init__(self, data: ProblemData, lo, up, capacity: int, settings: SQPSettings) -> None:
+        n = data.n
+        self.data, self.lo, self.up, self.k = data, lo, up, capacity
+        nl, nu = lo.size, up.size
+        self.nl, self.nvar = nl, n + capacity + 1
+        self.C = np.zeros((nl + nu, self.nvar))
+        self.H = np.zeros((self.nvar, self.nvar))
+        self._diag = (np.arange(n, self.nvar), np.arange(n, self.nvar))
+        self.l = np.full(nl + nu, -np.inf)
+        self.u = np.full(nl + nu, np.inf)
+        self.lb = np.zeros(self.nvar)
+        self.ub = np.zeros(self.nvar)
+        self.g = np.zeros(self.nvar)
+        # position of each constraint row among the lower / upper QP rows (-1: none)
+        self.lo_pos = np.full(data.m, -1)
+        self.lo_pos[lo] = np.arange(nl)
+        self.up_pos = np.full(data.m, -1)
+        self.up_pos[up] = nl + np.arange(nu)
+        self.holder = _Holder(self.nvar, 0, nl + nu, settings)
+        # ProxQP may flag this always-feasible QP as infeasible: never stop on that.
+        self.holder.qp.settings.eps_primal_inf = 1e-30
+
+    def solve(self, H, g, c, J, x, rho, slack_rows):
+        data, n, lo, up, nl, C, k = self.data, self.data.n, self.lo, self.up, self.nl, self.C, self.k
+        ns = slack_rows.size
+        C[:nl, :n] = J[lo]
+        C[nl:, :n] = J[up]
+        C[:, n:] = 0.0
+        self.l[:nl] = data.c_lower[lo] - c[lo]
+        self.u[nl:] = data.c_upper[up] - c[up]
+        # slacks
+        cols = n + np.arange(ns)
+        lp, upos = self.lo_pos[slack_rows], self.up_pos[slack_rows]
+        C[lp[lp >= 0], cols[lp >= 0]] = 1.0
+        C[upos[upos >= 0], cols[upos >= 0]] = -1.0
+        # uniform relaxation of the violated rows without a slack
+        p = np.maximum(data.c_lower - c, 0.0)
+        q = np.maximum(c - data.c_upper, 0.0)
+        p[slack_rows] = 0.0
+        q[slack_rows] = 0.0
+        C[:nl, n + k] = p[lo]
+        C[nl:, n + k] = -q[up]
+        rest = float(np.sum(p) + np.sum(q))
+        self.H[:n, :n] = H
+        # Slack/tau curvature only raises the marginal penalty a little (rho (1 + 1e-3 s)),
+        # keeping the penalty exact, but makes the QP strictly convex: ProxQP converges far
+        # faster than on a zero-curvature, LP-like block.
+        self.H[self._diag] = _SLACK_CURVATURE * rho
+        self.g[:n] = g
+        self.g[n:n + k] = rho
+        self.g[n + k] = rho * rest
+        lb, ub = data.x_lower - x, data.x_upper - x
+        self.lb[:n], self.ub[:n] = lb, ub
+        self.ub[n:n + k] = 0.0
+        self.ub[n:n + ns] = np.inf
+        self.ub[n + k] = 1.0 if rest > 0 else 0.0
+        res = self.holder.run(self.H, self.g, None, None, C, self.l, self.u, self.lb, self.ub)
+        dvec = np.clip(np.array(res.x[:n]), lb, ub)
+        nrow = C.shape[0]
+        zr = np.array(res.z[:nrow])
+        y = np.zeros(data.m)
+        y[lo] += zr[:nl]
+        y[up] += zr[nl:]
+        z = np.array(res.z[nrow:nrow + n])
+        return res, dvec, y, z
