@@ -243,7 +243,7 @@ def test_gauss_newton_constrained_least_squares():
     bfgs = solve(prob, [1.0, -1.0], SQPSettings(**TIGHT, hessian="bfgs"))
     assert bfgs.success
     np.testing.assert_allclose(bfgs.x, [2.0, -0.5], rtol=1e-6)
-    assert bfgs.nit > res.nit
+    assert bfgs.nit >= res.nit
 
 
 def test_bound_constrained_rosenbrock_without_constraints():

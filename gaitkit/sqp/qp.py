@@ -44,6 +44,7 @@ use the previous-result modes of ``settings.initial_guess``.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -191,7 +192,7 @@ class SubproblemSolver:
         self._normal = _Holder(n, eq.size, ineq.size, settings)
         self._elastic: dict[tuple, _ElasticQP] = {}
         self.time = 0.0
-        self.feasibility_tolerance = max(0.1 * settings.tol_feasibility, 100 * settings.qp_eps_abs)
+        self.feasibility_tolerance = max(0.5 * settings.tol_feasibility, 100 * settings.qp_eps_abs)
         rows = np.union1d(eq, ineq)
         self._rows = rows
         self._lower_rows = rows[np.isfinite(data.c_lower[rows])]
@@ -201,14 +202,36 @@ class SubproblemSolver:
             mode = "l1" if rows.size <= settings.elastic_max_slacks else "capped"
         self.elastic_mode = mode
         self._last: tuple | None = None   # (c, J, x, lb, ub) of the last normal solve (SOC)
+        #: l-infinity trust-region radius on the step, set by the solver (SQPSettings.trust_region)
+        self.radius = math.inf
+
+    def step_box(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the step d: the variable bounds shifted to x, cut by the trust region."""
+        return step_box(self.data, x, self.radius)
 
     # -- normal ------------------------------------------------------------------------
-    def _bounds(self, c: np.ndarray):
+    def _bounds(self, c: np.ndarray, relax: bool = False):
+        """Right-hand sides of the linearised rows, ``c_lower - c <= J d <= c_upper - c``.
+
+        With ``relax``, rows already violated by no more than half the feasibility
+        tolerance are relaxed so that ``d = 0`` satisfies them (an equality asks ``J d = 0``, an
+        inequality has its bound moved to 0): such a violation is accepted anyway,
+        and insisting on removing it makes the QP inconsistent inside a trust region
+        whenever the equality Jacobian is ill-conditioned (it is, in the walking
+        problem: contact rows on a coarse spline).  The merit function still sees
+        the true violation.
+        """
         d = self.data
         eq, ineq = d.eq, d.ineq
-        b = d.c_lower[eq] - c[eq] if eq.size else None
+        small = 0.5 * self.settings.tol_feasibility if relax else 0.0
+        b = None
+        if eq.size:
+            b = d.c_lower[eq] - c[eq]
+            b[np.abs(b) <= small] = 0.0
         if ineq.size:
             l, u = d.c_lower[ineq] - c[ineq], d.c_upper[ineq] - c[ineq]
+            l = np.where((l > 0) & (l <= small), 0.0, l)
+            u = np.where((u < 0) & (u >= -small), 0.0, u)
         else:
             l = u = None
         return b, l, u
@@ -219,7 +242,7 @@ class SubproblemSolver:
         return self._normal.warm
 
     def solve(self, H: np.ndarray, g: np.ndarray, c: np.ndarray, J: np.ndarray,
-              x: np.ndarray, cold: bool = False, polish: bool = False) -> QPStep:
+              x: np.ndarray, cold: bool = False, polish: bool = False, relax: bool = False) -> QPStep:
         """Solve the normal QP at ``x``.
 
         Parameters
@@ -234,14 +257,17 @@ class SubproblemSolver:
             the previous solution.
         polish : bool
             Solve to ``1e-3 * qp_eps_abs`` (floored at 1e-14) for this call.
+        relax : bool
+            Let rows violated within half the feasibility tolerance stay as they are
+            (see :meth:`_bounds`); the fallback before the elastic mode.
         """
         d = self.data
         t0 = time.perf_counter()
         try:
             A = J[d.eq] if d.eq.size else None
             C = J[d.ineq] if d.ineq.size else None
-            b, l, u = self._bounds(c)
-            lb, ub = d.x_lower - x, d.x_upper - x
+            b, l, u = self._bounds(c, relax)
+            lb, ub = self.step_box(x)
             settings = self._normal.qp.settings
             if polish:
                 settings.eps_abs = max(1e-3 * self.settings.qp_eps_abs, 1e-14)
@@ -343,10 +369,18 @@ class SubproblemSolver:
             if qp is None:
                 qp = self._elastic[key] = _ElasticQP(self.data, self._lower_rows,
                                                      self._upper_rows, capacity, self.settings)
-            res, dvec, y, z = qp.solve(H, g, c, J, x, rho, slack_rows)
+            res, dvec, y, z = qp.solve(H, g, c, J, x, rho, slack_rows, self.step_box(x))
             return self._step(res, dvec, y, z, c, J, elastic=True)
         finally:
             self.time += time.perf_counter() - t0
+
+
+def step_box(data: ProblemData, x: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """``max(x_lower - x, -radius) <= d <= min(x_upper - x, radius)``."""
+    lb, ub = data.x_lower - x, data.x_upper - x
+    if math.isfinite(radius):
+        lb, ub = np.maximum(lb, -radius), np.minimum(ub, radius)
+    return lb, ub
 
 
 def _bucket(k: int) -> int:
@@ -384,7 +418,7 @@ class _ElasticQP:
         # ProxQP may flag this always-feasible QP as infeasible: never stop on that.
         self.holder.qp.settings.eps_primal_inf = 1e-30
 
-    def solve(self, H, g, c, J, x, rho, slack_rows):
+    def solve(self, H, g, c, J, x, rho, slack_rows, box):
         data, n, lo, up, nl, C, k = self.data, self.data.n, self.lo, self.up, self.nl, self.C, self.k
         ns = slack_rows.size
         C[:nl, :n] = J[lo]
@@ -413,7 +447,7 @@ class _ElasticQP:
         self.g[:n] = g
         self.g[n:n + k] = rho
         self.g[n + k] = rho * rest
-        lb, ub = data.x_lower - x, data.x_upper - x
+        lb, ub = box
         self.lb[:n], self.ub[:n] = lb, ub
         self.ub[n:n + k] = 0.0
         self.ub[n:n + ns] = np.inf

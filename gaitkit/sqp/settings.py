@@ -133,6 +133,18 @@ class SQPSettings:
         tiny HS problems "previous" is ~25% cheaper.
     qp_update_preconditioner : bool, default True
         Recompute ProxQP's Ruiz equilibration at every update.
+    trust_region : bool, default True
+        Bound every QP step by an l-infinity trust region ``|d_i| <= radius``
+        (added to ProxQP's box constraints), adapted from the line search: after
+        an accepted step with ``alpha < 0.5`` the radius becomes a quarter of the
+        step's length (``min(radius, |d|_inf) / 4``); after a full step that
+        reached the radius it doubles.  It starts at ``trust_radius_initial``
+        (infinite: no bound until a step is cut).  This keeps the steps where
+        the linearisation holds when the Hessian model lacks curvature (a
+        Gauss-Newton objective under strongly nonlinear constraints), where a
+        line search alone would cut every step to a few percent.
+    trust_radius_initial : float, default inf
+    trust_radius_min : float, default 1e-8
     verbose : bool, default False
         Print the iteration table (it is always logged to ``gaitkit.sqp`` at
         INFO level).
@@ -164,6 +176,9 @@ class SQPSettings:
     qp_backend: str = "primal-dual"
     qp_warm_start: str = "previous-reset"
     qp_update_preconditioner: bool = True
+    trust_region: bool = True
+    trust_radius_initial: float = math.inf
+    trust_radius_min: float = 1e-8
     verbose: bool = False
     time_limit: float = math.inf
 
@@ -171,7 +186,7 @@ class SQPSettings:
         positive = (
             "tol_optimality", "tol_feasibility", "line_search_min_step",
             "initial_penalty", "elastic_weight", "feasibility_proximal",
-            "qp_eps_abs", "time_limit",
+            "qp_eps_abs", "time_limit", "trust_radius_initial", "trust_radius_min",
         )
         for name in positive:
             value = getattr(self, name)

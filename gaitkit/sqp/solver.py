@@ -160,6 +160,7 @@ class _SQP:
         self.rows: list[IterationRecord] = []
         self.iterates: list[dict] = []
         self.n_steps = 0
+        self.qps.radius = settings.trust_radius_initial if settings.trust_region else math.inf
 
     # -- driver --------------------------------------------------------------------------
     def run(self, x0: np.ndarray) -> SQPResult:
@@ -272,6 +273,7 @@ class _SQP:
                 row(0.0, extra)
                 return Status.LINE_SEARCH_FAILURE
             alpha, new, ls_note = found
+            ls_note += self._adapt_radius(alpha, step)
             row(alpha, extra + ls_note)
             if not new.derivatives_finite():
                 raise _Stop(Status.NUMERICAL_ERROR)
@@ -279,6 +281,20 @@ class _SQP:
             self.n_steps += 1
             pt = new
         return Status.MAX_ITERATIONS  # pragma: no cover (loop always returns)
+
+    def _adapt_radius(self, alpha: float, step: QPStep) -> str:
+        """Trust-region radius from the line search (see ``SQPSettings.trust_region``)."""
+        s, qps = self.s, self.qps
+        if not s.trust_region:
+            return ""
+        dmax = float(np.max(np.abs(step.d))) if step.d.size else 0.0
+        if alpha < 0.5:
+            qps.radius = max(s.trust_radius_min, min(qps.radius, dmax) / 4.0)
+            return " t-"
+        if alpha >= 1.0 and math.isfinite(qps.radius) and dmax >= 0.9 * qps.radius:
+            qps.radius *= 2.0
+            return " t+"
+        return ""
 
     def _row(self, k: int, pt: Point, vinf: float, kkt: float, alpha: float, qp_iters: int,
              elastic: bool, note: str, terminal: bool) -> None:
@@ -312,6 +328,13 @@ class _SQP:
             iters += step.iterations
             if qps.consistent(step):
                 return step, iters, " C"
+        if self.s.tol_feasibility > 0:
+            # Inconsistent only through violations the tolerance accepts anyway (typical of
+            # ill-conditioned equality Jacobians): keep those rows as they are.
+            step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x, cold=True, relax=True)
+            iters += step.iterations
+            if qps.consistent(step):
+                return step, iters, " r"
         gmax = float(np.max(np.abs(pt.g))) if pt.g.size else 0.0
         rho = self.rho = self.s.elastic_weight * max(1.0, gmax)
         step = qps.solve_elastic(H, pt.g, pt.c, pt.jac, pt.x, rho)

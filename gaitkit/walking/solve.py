@@ -91,14 +91,12 @@ def predict_walking(gait: GaitParameters | None = None, settings: WalkingSetting
     interrupted = False
     x = x0
     try:
-        if feasibility_first:
-            log.info("phase 1: feasibility (constant objective)")
-            phases.append(dict(_run(problem, x, solver, "feasibility", sqp_settings, callback, verbose),
-                               phase="feasibility"))
+        for phase in (("feasibility", "optimize") if feasibility_first else ("optimize",)):
+            log.info("phase %s: %s", phase, "constant objective" if phase == "feasibility" else "dynamic effort")
+            phases.append(dict(_run(problem, x, solver, phase, sqp_settings, callback, verbose), phase=phase))
             x = phases[-1]["x"]
-        log.info("phase 2: minimise dynamic effort")
-        phases.append(dict(_run(problem, x, solver, "optimize", sqp_settings, callback, verbose), phase="optimize"))
-        x = phases[-1]["x"]
+            if phases[-1]["status"] in ("interrupted", "callback"):
+                break  # the user stopped the solve: keep this best iterate, run nothing more
     except KeyboardInterrupt:
         interrupted = True
         x = phases[-1]["x"] if phases else x0

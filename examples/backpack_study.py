@@ -1,0 +1,58 @@
+"""Walking with a backpack (Section 7.3 of Xiang et al. 2009): 0, 20, 40 and 80 lb at 1.2 m/s, 0.6 m.
+
+Solves the four cases (progress shown per case), writes one result directory each and the
+comparison figures of Figs 18-21 (stick diagrams, joint angles, GRF, torques, spine bending
+against the load).  ``build_problem(load)`` builds one case's NLP.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from gaitkit.gait import GaitParameters
+from gaitkit.loads import parse_mass
+from gaitkit.results import save_result
+from gaitkit.walking.problem import WalkingProblem, WalkingSettings
+from gaitkit.walking.solve import predict_walking
+
+LOADS = ("0lb", "20lb", "40lb", "80lb")
+
+
+def build_problem(load: str = "20lb", control_points: int | None = None) -> WalkingProblem:
+    kw = {} if control_points is None else {"control_points": control_points}
+    return WalkingProblem(GaitParameters(), WalkingSettings(backpack_kg=parse_mass(load), **kw))
+
+
+def _progress(i: int, n: int, label: str, started: float) -> None:
+    done = int(30 * i / n)
+    sys.stdout.write(f"\r[{'#' * done}{'.' * (30 - done)}] {i}/{n} {label:<24} {time.perf_counter() - started:6.1f} s")
+    sys.stdout.flush()
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="results/backpack")
+    ap.add_argument("--force", action="store_true")
+    ap.add_argument("--loads", nargs="+", default=list(LOADS))
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    dirs = []
+    started = time.perf_counter()
+    for i, load in enumerate(args.loads):
+        _progress(i, len(args.loads), f"solving {load}", started)
+        result = predict_walking(GaitParameters(), WalkingSettings(backpack_kg=parse_mass(load)), verbose=False)
+        d = save_result(result, out / load, force=args.force)
+        dirs.append(d)
+        _progress(i + 1, len(args.loads), f"{load}: {'ok' if result.success else 'NOT CONVERGED'}", started)
+    print()
+    from gaitkit.plots import plot_backpack_comparison
+
+    for path in plot_backpack_comparison(dirs, out):
+        print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,56 @@
+"""Benchmark: the normal-walking problem (1.2 m/s, 0.6 m) solved by gaitkit's SQP and by SciPy's SLSQP
+from the same start, in one run.  Prints wall time, iterations, objective and violation of both and
+ends with ``speedup_vs_slsqp: X``.
+
+    python scripts/bench_walk.py [--control-points M] [--nodes-per-interval K] [--slsqp-max-iterations N]
+
+Both solvers run the paper's two phases (feasibility from q = 0, then effort); SLSQP gets the same
+problem object (values and analytic Jacobians).  Figures depend on the machine: report them with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+
+from gaitkit.gait import GaitParameters
+from gaitkit.walking.problem import WalkingSettings
+from gaitkit.walking.solve import predict_walking
+
+
+def _row(name, res, wall):
+    s = res.summary
+    return (f"{name:<8} wall {wall:8.2f} s  iterations {s['iterations']:5d}  objective {s['objective']:.6g}  "
+            f"max violation {s['max_violation']:.2e}  success {s['success']}  ({s['status']})")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--control-points", type=int, default=WalkingSettings().control_points)
+    ap.add_argument("--nodes-per-interval", type=int, default=WalkingSettings().nodes_per_interval)
+    ap.add_argument("--skip-slsqp", action="store_true")
+    args = ap.parse_args()
+    settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval)
+    gait = GaitParameters()
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
+          f"{platform.python_version()}")
+    t = time.perf_counter()
+    sqp = predict_walking(gait, settings, solver="sqp", verbose=False)
+    t_sqp = time.perf_counter() - t
+    counts = sqp.summary["problem"]
+    print(f"problem: {counts['variables_full']} variables ({counts['variables_free']} free), "
+          f"{counts['constraints']} constraints ({counts['equalities']} equalities), {counts['nodes']} nodes")
+    print(_row("sqp", sqp, t_sqp))
+    if args.skip_slsqp:
+        return
+    t = time.perf_counter()
+    slsqp = predict_walking(gait, settings, solver="slsqp", verbose=False)
+    t_slsqp = time.perf_counter() - t
+    print(_row("slsqp", slsqp, t_slsqp))
+    print(f"speedup_vs_slsqp: {t_slsqp / t_sqp:.2f}")
+
+
+if __name__ == "__main__":
+    main()
