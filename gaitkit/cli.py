@@ -65,7 +65,6 @@ def _cmd_model(args: argparse.Namespace) -> int:
 
 
 def _cmd_walk(args: argparse.Namespace) -> int:
-    import logging
     from pathlib import Path
 
     from .gait import GaitModel, GaitParameters
@@ -91,8 +90,6 @@ def _cmd_walk(args: argparse.Namespace) -> int:
     from .skeleton import REFERENCE_HEIGHT, REFERENCE_MASS
 
     GaitModel(gait, build_skeleton(args.height or REFERENCE_HEIGHT, args.mass or REFERENCE_MASS))
-    if not args.quiet:
-        logging.basicConfig(level=logging.INFO, format="%(message)s")
     sqp_settings = None
     if args.solver == "sqp" and args.max_iterations is not None:
         from .sqp import SQPSettings
@@ -209,7 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--control-points", type=int, default=6, help="B-spline control points per DOF (default %(default)s)")
     w.add_argument("--nodes-per-interval", type=int, default=2,
                    help="constraint nodes per knot interval (default %(default)s)")
-    w.add_argument("--max-iterations", type=int, default=None, help="SQP iteration limit per phase")
+    w.add_argument("--max-iterations", type=int, default=None,
+                   help="SQP iterations per run before a restart from the best iterate (default 50; up to 6 restarts)")
     w.add_argument("--backpack", default=None, help="backpack load, e.g. 20lb or 9kg (default none)")
     w.add_argument("--backpack-model", choices=("point", "rigid"), default="point",
                    help="point force (the paper) or rigid mass on the thorax (default %(default)s)")

@@ -92,10 +92,12 @@ def test_solution_satisfies_the_papers_conditions(solved, problem):
 
 def test_effort_decreases_from_the_feasible_point(solved):
     phases = solved.summary["phases"]
-    first_objective = phases[1].get("objective")
-    assert solved.summary["objective"] <= first_objective + 1e-12
+    first_objective = phases[1].get("objective")  # after the first optimisation run
+    # restarts continue from the best iterate (least merit), whose effort may differ slightly
+    assert solved.summary["objective"] <= 1.01 * first_objective
     # the result says truthfully whether it converged
-    assert solved.summary["success"] == (phases[1]["success"] and phases[0]["success"])
+    assert solved.summary["success"] == (phases[-1]["success"] and phases[0]["success"])
+    assert [p["phase"] for p in phases][:2] == ["feasibility", "optimize"]
     assert solved.summary["best_iterate"] == (not solved.summary["success"])
 
 

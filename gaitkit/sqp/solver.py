@@ -160,6 +160,7 @@ class _SQP:
         self.rows: list[IterationRecord] = []
         self.iterates: list[dict] = []
         self.n_steps = 0
+        self._relax_first = False
         self.qps.radius = settings.trust_radius_initial if settings.trust_region else math.inf
 
     # -- driver --------------------------------------------------------------------------
@@ -316,8 +317,20 @@ class _SQP:
 
     # -- direction -------------------------------------------------------------------------
     def _direction(self, pt: Point, H: np.ndarray, v1: float) -> tuple[QPStep, int, str]:
+        step, iters, note = self._direction_tries(pt, H, v1)
+        # Inconsistency through tolerated violations tends to persist from one iterate to
+        # the next: try the relaxed QP first next time (saves two failed QP solves).
+        self._relax_first = note == " r"
+        return step, iters, note
+
+    def _direction_tries(self, pt: Point, H: np.ndarray, v1: float) -> tuple[QPStep, int, str]:
         qps = self.qps
         iters = 0
+        if self._relax_first:
+            step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x, relax=True)
+            iters += step.iterations
+            if qps.consistent(step):
+                return step, iters, " r"
         step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x)
         iters += step.iterations
         if qps.consistent(step):

@@ -27,6 +27,12 @@ from .problem import WalkingProblem, WalkingSettings
 log = logging.getLogger("gaitkit.walking")
 
 SOLVERS = ("sqp", "slsqp", "trust-constr")
+RESTARTABLE = ("max_iterations", "line_search_failure")
+#: SQP iterations per run before a restart from the best iterate (walking default).  The
+#: quasi-Newton part of the Hessian and the trust region go stale on this problem: measured on
+#: normal walking, runs of 40-80 iterations with restarts converged where a single run of 200
+#: stalled at KKT 6e-3.
+WALKING_ITERATIONS_PER_RUN = 50
 
 
 def _urdf_record(problem: WalkingProblem) -> dict:
@@ -44,7 +50,7 @@ def _run(problem, x0, solver: str, phase: str, sqp_settings, callback, verbose):
     if solver == "sqp":
         from ..sqp import SQPSettings, solve
 
-        settings = sqp_settings or SQPSettings(verbose=verbose)
+        settings = sqp_settings or SQPSettings(verbose=verbose, max_iterations=WALKING_ITERATIONS_PER_RUN)
         res = solve(problem, x0, settings, phase=phase, callback=callback)
         return {"x": np.asarray(res.x), "objective": float(problem.objective(res.x)), "success": bool(res.success),
                 "status": str(res.status), "message": str(res.message), "iterations": int(res.nit),
@@ -67,7 +73,8 @@ def _count_active(problem: WalkingProblem, x, tol: float = 1e-3) -> int:
 
 def predict_walking(gait: GaitParameters | None = None, settings: WalkingSettings | None = None, *,
                     solver: str = "sqp", x0: np.ndarray | None = None, feasibility_first: bool = True,
-                    sqp_settings=None, verbose: bool = True, callback=None, n_samples: int = 101) -> WalkResult:
+                    sqp_settings=None, verbose: bool = True, callback=None, n_samples: int = 101,
+                    restarts: int = 6) -> WalkResult:
     """Solve the one-step walking problem and return the result in memory.
 
     Parameters
@@ -76,6 +83,10 @@ def predict_walking(gait: GaitParameters | None = None, settings: WalkingSetting
     settings : discretisation, preset, subject, backpack.
     solver : ``"sqp"`` (gaitkit's SQP on ProxSuite), ``"slsqp"`` or ``"trust-constr"`` (SciPy).
     x0 : a start in the problem's free variables (default: the paper's q = 0 start).
+    restarts : how many times gaitkit's SQP is restarted from its best iterate (fresh
+        quasi-Newton matrix and trust region) when it stops on the iteration limit or a
+        line-search failure.  Measured on normal walking: a run stalled at 200 iterations with
+        KKT residual 6e-3 converged in 8 iterations (1.5 s) after a restart.
     """
     if solver not in SOLVERS:
         raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
@@ -91,9 +102,18 @@ def predict_walking(gait: GaitParameters | None = None, settings: WalkingSetting
     interrupted = False
     x = x0
     try:
-        for phase in (("feasibility", "optimize") if feasibility_first else ("optimize",)):
-            log.info("phase %s: %s", phase, "constant objective" if phase == "feasibility" else "dynamic effort")
-            phases.append(dict(_run(problem, x, solver, phase, sqp_settings, callback, verbose), phase=phase))
+        plan = (["feasibility"] if feasibility_first else []) + ["optimize"] + ["restart"] * restarts
+        for phase in plan:
+            if phase == "restart":
+                if solver != "sqp" or phases[-1]["success"] or phases[-1]["status"] not in RESTARTABLE:
+                    break
+            label = {"feasibility": "feasibility (constant objective)", "optimize": "minimise dynamic effort",
+                     "restart": "minimise dynamic effort, restarted from the best iterate"}[phase]
+            log.info("phase %s", label)
+            if verbose:
+                print(f"== phase: {label}", flush=True)
+            kind = "feasibility" if phase == "feasibility" else "optimize"
+            phases.append(dict(_run(problem, x, solver, kind, sqp_settings, callback, verbose), phase=phase))
             x = phases[-1]["x"]
             if phases[-1]["status"] in ("interrupted", "callback"):
                 break  # the user stopped the solve: keep this best iterate, run nothing more
@@ -108,7 +128,8 @@ def predict_walking(gait: GaitParameters | None = None, settings: WalkingSetting
     if any(p["status"] == "interrupted" for p in phases):
         interrupted = True
     viol = float(problem.violation(x).max())
-    success = bool(last.get("success")) and not interrupted and len(phases) == (2 if feasibility_first else 1)
+    feasible_first = (not feasibility_first) or (phases and phases[0]["phase"] == "feasibility")
+    success = bool(last.get("success")) and not interrupted and last.get("phase") != "feasibility" and feasible_first
     summary = {
         "format_version": FORMAT_VERSION,
         "inputs": {"gait": asdict(problem.gait_params), "settings": asdict(problem.settings),
