@@ -104,7 +104,7 @@ def _solver_section(summary: dict) -> str:
         ("max violation", summary.get("max_violation")),
         ("KKT residual", summary.get("kkt_residual")),
         ("active constraints", summary.get("n_active_constraints")),
-        ("best iterate (not a solution)", summary.get("best_iterate")),
+        ("kept as best iterate (not a solution)", "yes" if summary.get("best_iterate") else "no"),
     ]
     out = [_kv_table([(k, v) for k, v in rows if v is not None])]
     phases = summary.get("phases") or []

@@ -49,7 +49,31 @@ def main() -> None:
     slsqp = predict_walking(gait, settings, solver="slsqp", verbose=False)
     t_slsqp = time.perf_counter() - t
     print(_row("slsqp", slsqp, t_slsqp))
-    print(f"speedup_vs_slsqp: {t_slsqp / t_sqp:.2f}")
+    # Second comparison: effort minimisation only, both from gaitkit's feasible point (SLSQP
+    # cannot start from q = 0, where the straight legs make the contact Jacobian singular).
+    from gaitkit.walking.problem import WalkingProblem
+    from gaitkit.sqp import SQPSettings, solve
+
+    problem = WalkingProblem(gait, settings)
+    feas = solve(problem, problem.initial_guess(), SQPSettings(), phase="feasibility")
+    t = time.perf_counter()
+    sqp2 = predict_walking(gait, settings, solver="sqp", x0=feas.x, feasibility_first=False, verbose=False)
+    t_sqp2 = time.perf_counter() - t
+    t = time.perf_counter()
+    slsqp2 = predict_walking(gait, settings, solver="slsqp", x0=feas.x, feasibility_first=False, verbose=False)
+    t_slsqp2 = time.perf_counter() - t
+    print(f"effort phase only, from the same feasible point (found in {feas.timings['total']:.2f} s):")
+    print(_row("sqp", sqp2, t_sqp2))
+    print(_row("slsqp", slsqp2, t_slsqp2))
+    if slsqp.success:
+        print(f"speedup_vs_slsqp: {t_slsqp / t_sqp:.2f}")
+    elif slsqp2.success:
+        print("(SLSQP failed from q = 0; the speedup is that of the effort phase from the feasible point)")
+        print(f"speedup_vs_slsqp: {t_slsqp2 / t_sqp2:.2f}")
+    else:
+        print("(SLSQP converged in neither comparison: no speedup can be stated; "
+              f"SLSQP ran {t_slsqp2:.1f} s to its stop, gaitkit's SQP {t_sqp2:.1f} s to convergence)")
+        print("speedup_vs_slsqp: nan")
 
 
 if __name__ == "__main__":

@@ -204,6 +204,11 @@ class SubproblemSolver:
         self._last: tuple | None = None   # (c, J, x, lb, ub) of the last normal solve (SOC)
         #: l-infinity trust-region radius on the step, set by the solver (SQPSettings.trust_region)
         self.radius = math.inf
+        # inequality-row screening of the normal QP (SQPSettings.qp_screening)
+        self._screening = settings.qp_screening and ineq.size >= 64
+        self._screened: dict[int, _Holder] = {}
+        self._prev_d: np.ndarray | None = None
+        self._last_screen = None
 
     def step_box(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of the step d: the variable bounds shifted to x, cut by the trust region."""
@@ -268,6 +273,11 @@ class SubproblemSolver:
             C = J[d.ineq] if d.ineq.size else None
             b, l, u = self._bounds(c, relax)
             lb, ub = self.step_box(x)
+            if self._screening and not polish:
+                screened = self._solve_screened(H, g, A, b, C, l, u, lb, ub, c, J)
+                if screened is not None:
+                    self._last = (c, J, x, lb, ub)
+                    return screened
             settings = self._normal.qp.settings
             if polish:
                 settings.eps_abs = max(1e-3 * self.settings.qp_eps_abs, 1e-14)
@@ -276,9 +286,64 @@ class SubproblemSolver:
             finally:
                 settings.eps_abs = self.settings.qp_eps_abs
             self._last = (c, J, x, lb, ub)
+            self._last_screen = None
             return self._unpack(res, c, J, lb, ub, elastic=False)
         finally:
             self.time += time.perf_counter() - t0
+
+    def _solve_screened(self, H, g, A, b, C, l, u, lb, ub, c, J) -> QPStep | None:
+        """The normal QP on the inequality rows that can become active, verified on all rows.
+
+        A row whose linearised slack at ``d = 0`` exceeds what the step can change it by is
+        left out: with a finite trust region the bound ``|C_i d| <= ||C_i||_1 radius`` is
+        exact; otherwise the previous step's change, doubled, plus a margin, is the guess.
+        The reduced QP's solution is then checked against every left-out row; violated rows
+        are added and the QP solved again (at most three rounds, else None: the full QP).
+        A solution of the reduced QP that satisfies the left-out rows solves the full QP
+        (they are inactive, their multipliers zero), so this changes speed, not the step.
+        """
+        n_in = C.shape[0]
+        slack = np.minimum(np.where(np.isfinite(u), u, np.inf), np.where(np.isfinite(l), -l, np.inf))
+        reach = np.abs(C) @ np.full(C.shape[1], self.radius) if math.isfinite(self.radius) else None
+        if reach is None:
+            prev = self._prev_d if self._prev_d is not None else np.zeros(C.shape[1])
+            reach = 2.0 * np.abs(C @ prev) + 0.05 * (1.0 + np.abs(c[self.data.ineq]))
+        keep = slack <= reach
+        if keep.all():
+            return None
+        tol = 0.1 * self.feasibility_tolerance
+        total_iters = 0
+        for _ in range(3):
+            rows = np.flatnonzero(keep)
+            size = _bucket(rows.size)
+            if size >= n_in:
+                return None
+            holder = self._screened.get(size)
+            if holder is None:
+                holder = self._screened[size] = _Holder(self.data.n, self.data.eq.size, size, self.settings)
+            Cs = np.zeros((size, C.shape[1]))
+            ls = np.full(size, -np.inf)
+            us = np.full(size, np.inf)
+            Cs[:rows.size], ls[:rows.size], us[:rows.size] = C[rows], l[rows], u[rows]
+            res = holder.run(H, g, A, b, Cs, ls, us, lb, ub, cold=True)
+            total_iters += int(res.info.iter)
+            dvec = np.clip(np.array(res.x[: self.data.n]), lb, ub)
+            lin = C @ dvec
+            bad = ~keep & ((lin < l - tol) | (lin > u + tol))
+            if not bad.any():
+                y = np.zeros(self.data.m)
+                if self.data.eq.size:
+                    y[self.data.eq] = res.y
+                y_in = np.zeros(n_in)
+                y_in[rows] = res.z[:rows.size]
+                y[self.data.ineq] = y_in
+                z = np.array(res.z[size:size + self.data.n])
+                step = self._step(res, dvec, y, z, c, J, elastic=False)
+                self._prev_d = dvec
+                self._last_screen = (holder, rows, size)
+                return QPStep(**{**step.__dict__, "iterations": total_iters})
+            keep |= bad
+        return None
 
     def solve_correction(self, c_shifted: np.ndarray) -> QPStep:
         """Second-order correction: re-solve the last normal QP with ``c`` replaced.
@@ -292,6 +357,21 @@ class SubproblemSolver:
         t0 = time.perf_counter()
         try:
             b, l, u = self._bounds(c_shifted)
+            if self._last_screen is not None:
+                # the same reduced row set (its matrices are still loaded in that QP)
+                holder, rows, size = self._last_screen
+                ls, us = np.full(size, -np.inf), np.full(size, np.inf)
+                ls[:rows.size], us[:rows.size] = l[rows], u[rows]
+                res = holder.rerun_vectors(b, ls, us)
+                dvec = np.clip(np.array(res.x[: self.data.n]), lb, ub)
+                y = np.zeros(self.data.m)
+                if self.data.eq.size:
+                    y[self.data.eq] = res.y
+                y_in = np.zeros(self.data.ineq.size)
+                y_in[rows] = res.z[:rows.size]
+                y[self.data.ineq] = y_in
+                z = np.array(res.z[size:size + self.data.n])
+                return self._step(res, dvec, y, z, c_shifted, J, elastic=False)
             res = self._normal.rerun_vectors(b, l, u)
             return self._unpack(res, c_shifted, J, lb, ub, elastic=False)
         finally:

@@ -143,6 +143,11 @@ class SQPSettings:
         the linearisation holds when the Hessian model lacks curvature (a
         Gauss-Newton objective under strongly nonlinear constraints), where a
         line search alone would cut every step to a few percent.
+    qp_screening : bool, default True
+        Solve the normal QP on the inequality rows that the step can make
+        active and verify the left-out rows on its solution (added back and
+        re-solved when violated), see ``SubproblemSolver._solve_screened``.
+        Only with at least 64 inequality rows.
     trust_radius_initial : float, default inf
     trust_radius_min : float, default 1e-8
     verbose : bool, default False
@@ -177,6 +182,7 @@ class SQPSettings:
     qp_warm_start: str = "previous-reset"
     qp_update_preconditioner: bool = True
     trust_region: bool = True
+    qp_screening: bool = True
     trust_radius_initial: float = math.inf
     trust_radius_min: float = 1e-8
     verbose: bool = False
