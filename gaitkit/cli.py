@@ -73,8 +73,21 @@ def _cmd_walk(args: argparse.Namespace) -> int:
     from .walking.solve import predict_walking
 
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out} is a file, not a directory")
     if (out / "result.json").exists() and not args.force:
         raise UserError(f"{out} already holds a result; pass --force to overwrite it")
+    if args.max_iterations is not None and args.max_iterations < 1:
+        raise UserError(f"--max-iterations must be at least 1, got {args.max_iterations}")
+    if args.max_iterations is not None and args.solver != "sqp":
+        raise UserError(f"--max-iterations applies to the sqp solver, not to {args.solver!r}")
+    try:  # fail now, not after the solve, if the result cannot be written there
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".gaitkit-write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise UserError(f"cannot write the result to {out}: {exc.strerror or exc}") from None
     backpack_kg = 0.0
     if args.backpack is not None:
         from .loads import parse_mass
@@ -96,7 +109,7 @@ def _cmd_walk(args: argparse.Namespace) -> int:
 
         sqp_settings = SQPSettings(verbose=not args.quiet, max_iterations=args.max_iterations)
     result = predict_walking(gait, settings, solver=args.solver, sqp_settings=sqp_settings, verbose=not args.quiet)
-    save_result(result, out, force=True)
+    save_result(result, out, force=args.force)
     s = result.summary
     print(f"{'converged' if s['success'] else 'NOT CONVERGED'}: {s['message']} | objective {s['objective']:.6g}, "
           f"max violation {s['max_violation']:.2e}, {s['iterations']} iterations, {s['wall_time_s']:.1f} s")
@@ -146,7 +159,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 def _cmd_view(args: argparse.Namespace) -> int:
     from .replay import view_result
 
-    out = view_result(args.directory, html=args.html, loop=not args.once)
+    out = view_result(args.directory, html=args.html, loop=not args.once, force=args.force)
     if args.html:
         print(f"wrote {out}")
     return 0
@@ -239,6 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     vw.add_argument("directory", help="result directory (from gaitkit walk)")
     vw.add_argument("--html", default=None, help="write the animation to this HTML file instead of serving it")
     vw.add_argument("--once", action="store_true", help="play once instead of looping")
+    vw.add_argument("--force", action="store_true", help="overwrite an existing --html file")
     vw.set_defaults(func=_cmd_view)
 
     rp = sub.add_parser("report", help="one HTML page with inputs, solver summary, plots, validation and the replay")
@@ -258,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # e.g. `gaitkit model | head`
         sys.stderr.close()
         return 0
-    except (UserError, ValueError, KeyError, FileNotFoundError, FileExistsError) as exc:
+    except (UserError, ValueError, KeyError, OSError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"gaitkit: error: {msg}", file=sys.stderr)
         return 2

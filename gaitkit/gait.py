@@ -97,6 +97,9 @@ class GaitParameters:
                 raise ValueError(f"{name} must lie in (0, 1), got {value!r}")
         if self.speed > 3.0:
             raise ValueError(f"speed {self.speed!r} m/s is not walking (accepted up to 3.0 m/s)")
+        if not 0.2 <= self.duration <= 3.0:
+            raise ValueError(f"step length {self.step_length!r} m at {self.speed!r} m/s gives a step of "
+                             f"{self.duration:.3g} s; accepted 0.2 to 3 s")
 
     @property
     def duration(self) -> float:

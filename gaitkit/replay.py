@@ -335,7 +335,7 @@ def write_replay_html(directory, html, *, n_strides: int = 2, fps: float = DEFAU
 
 
 def view_result(directory, *, html=None, loop: bool = True, n_strides: int = 2, hold: bool = True,
-                open_browser: bool = False):
+                open_browser: bool = False, force: bool = False):
     """Replay a result directory in meshcat.
 
     With ``html=None`` the stride loops live in the browser: the URL is printed and the call
@@ -344,20 +344,30 @@ def view_result(directory, *, html=None, loop: bool = True, n_strides: int = 2, 
     path returned.
     """
     if html is not None:
+        target = Path(html)
+        if target.is_dir():
+            raise ValueError(f"--html {html!r} is a directory; give a file name such as replay.html")
+        if target.exists() and not force:
+            raise FileExistsError(f"{target} exists; pass --force to overwrite it")
+        protected = {(Path(directory) / n).resolve() for n in ("result.json", "trajectory.npz")}
+        if target.resolve() in protected:
+            raise ValueError(f"--html {html!r} would overwrite the result itself; choose another file")
         return write_replay_html(directory, html, n_strides=n_strides, loop=loop)
     replay = build_replay(directory, n_strides=n_strides)
+    if not hold:
+        try:
+            replay.play(loop=loop)
+        except BaseException:
+            replay.close()
+            raise
+        return replay
     try:
+        # Ctrl-C may come at any moment from here on, also while the URL is being printed
         replay.play(loop=loop)
         status = "" if replay.rd.success else f" [{NOT_CONVERGED}: best iterate, not a solution]"
         print(f"meshcat replay of {replay.rd.name}{status} at {replay.url} (Ctrl-C to quit)", flush=True)
         if open_browser:
             replay.vis.open()
-    except BaseException:
-        replay.close()
-        raise
-    if not hold:
-        return replay
-    try:
         while True:
             time.sleep(0.5)
     except KeyboardInterrupt:

@@ -30,7 +30,8 @@ from pathlib import Path
 import numpy as np
 
 FORMAT_VERSION = 1
-ARRAY_KEYS = ("t", "q", "v", "a", "tau", "grf_left", "grf_right", "zmp", "coordinates", "control_points")
+REQUIRED_ARRAYS = ("t", "q", "v", "a", "tau", "grf_left", "grf_right", "zmp", "coordinates", "control_points",
+                   "dof_names")
 
 
 @dataclass
@@ -83,13 +84,26 @@ def load_result(directory: str | Path) -> WalkResult:
     missing = [n for n in ("result.json", "trajectory.npz") if not (directory / n).is_file()]
     if missing:
         raise FileNotFoundError(f"{directory} is not a gaitkit result directory: missing {', '.join(missing)}")
-    summary = json.loads((directory / "result.json").read_text())
+    try:
+        summary = json.loads((directory / "result.json").read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{directory}/result.json is not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(summary, dict):
+        raise ValueError(f"{directory}/result.json does not hold a gaitkit result (expected a JSON object)")
     version = summary.get("format_version")
     if version != FORMAT_VERSION:
         raise ValueError(f"{directory}/result.json has format version {version!r}; "
                          f"this gaitkit reads version {FORMAT_VERSION}")
     with np.load(directory / "trajectory.npz", allow_pickle=False) as npz:
         arrays = {k: npz[k] for k in npz.files}
+    missing = [k for k in REQUIRED_ARRAYS if k not in arrays]
+    if missing:
+        raise ValueError(f"{directory}/trajectory.npz lacks {', '.join(missing)}")
+    n = arrays["t"].shape[0]
+    for key, width in (("q", 56), ("v", 55), ("a", 55), ("tau", 55), ("grf_left", 6), ("grf_right", 6),
+                       ("zmp", 3), ("coordinates", 55)):
+        if arrays[key].shape != (n, width):
+            raise ValueError(f"{directory}/trajectory.npz: {key} has shape {arrays[key].shape}, expected ({n}, {width})")
     return WalkResult(summary=summary, arrays=arrays)
 
 

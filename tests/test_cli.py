@@ -39,3 +39,53 @@ def test_console_script_has_no_traceback():
     proc = subprocess.run([sys.executable, "-m", "gaitkit.cli", "model", "--height", "0"],
                           capture_output=True, text=True)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr and "gaitkit: error" in proc.stderr
+
+
+@pytest.fixture(scope="module")
+def result_dir(tmp_path_factory):
+    """A small (unconverged) result directory, made without a solve."""
+    from gaitkit.results import WalkResult, save_result
+    from gaitkit.walking.output import sample_trajectory
+    from gaitkit.walking.problem import WalkingProblem, WalkingSettings
+
+    p = WalkingProblem(settings=WalkingSettings(control_points=5))
+    x = p.initial_guess()
+    arrays = sample_trajectory(p, x, 11)
+    arrays["x"] = x
+    summary = {"success": False, "status": "not solved", "message": "test", "best_iterate": True,
+               "inputs": {"gait": {"speed": 1.2, "step_length": 0.6, "alpha": 0.2, "beta": 0.5,
+                                   "step_width": 0.12}, "subject": {"height": 1.75, "mass": 74.97}}}
+    return save_result(WalkResult(summary, arrays), tmp_path_factory.mktemp("cli") / "r")
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["walk", "--control-points", "2", "--out", "{tmp}/w"], "control_points must be an integer >= 4"),
+    (["walk", "--nodes-per-interval", "0", "--out", "{tmp}/w"], "nodes_per_interval"),
+    (["walk", "--alpha", "nan", "--out", "{tmp}/w"], "alpha must lie in (0, 1)"),
+    (["walk", "--backpack=-5kg", "--out", "{tmp}/w"], "-5"),
+    (["walk", "--backpack=1e9kg", "--out", "{tmp}/w"], "heavier than the subject"),
+    (["walk", "--step-length", "0.01", "--out", "{tmp}/w"], "accepted 0.2 to 3 s"),
+    (["walk", "--max-iterations", "0", "--out", "{tmp}/w"], "--max-iterations must be at least 1"),
+    (["walk", "--solver", "slsqp", "--max-iterations", "5", "--out", "{tmp}/w"], "applies to the sqp solver"),
+    (["walk", "--out", "{result}"], "already holds a result; pass --force"),
+    (["walk", "--out", "{result}/result.json"], "is a file, not a directory"),
+    (["export", "{tmp}/none"], "is not a gaitkit result directory"),
+    (["plot", "{tmp}/none"], "is not a gaitkit result directory"),
+    (["report", "{tmp}/none"], "is not a gaitkit result directory"),
+    (["view", "{result}", "--html", "{result}/result.json", "--force"], "would overwrite the result itself"),
+    (["view", "{result}", "--html", "{tmp}"], "is a directory"),
+])
+def test_bad_input_of_the_result_commands(argv, needle, capsys, tmp_path, result_dir):
+    argv = [a.format(tmp=tmp_path, result=result_dir) for a in argv]
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert needle in err and "Traceback" not in err
+    assert (result_dir / "result.json").read_text().startswith("{")  # never overwritten
+
+
+def test_view_html_refuses_to_overwrite_without_force(result_dir, tmp_path, capsys):
+    target = tmp_path / "replay.html"
+    target.write_text("keep me")
+    assert main(["view", str(result_dir), "--html", str(target)]) == 2
+    assert target.read_text() == "keep me" and "--force" in capsys.readouterr().err

@@ -115,12 +115,14 @@ def test_filter_keeps_a_slow_sinusoid_in_phase_and_amplitude():
 def test_filter_attenuates_a_fast_sinusoid_and_keeps_the_slow_part():
     t = np.arange(0.0, 1.0 + 1e-9, 1 / FS)
     slow, fast = np.sin(2 * np.pi * 2 * t), 0.5 * np.sin(2 * np.pi * 30 * t)
-    y = lowpass(slow + fast, 1 / FS)
+    signal = slow + fast
+    kept = signal.copy()
+    y = lowpass(signal, 1 / FS)
     amp_fast, _ = _amplitude_phase(y[:-1], t[:-1], 30.0)
     assert amp_fast < 0.01 * 0.5
     assert np.max(np.abs(y - slow)) < 0.02
-    # the unfiltered input is not modified
-    assert np.allclose(slow + fast, np.sin(2 * np.pi * 2 * t) + 0.5 * np.sin(2 * np.pi * 30 * t))
+    # the unfiltered input is not modified in place
+    np.testing.assert_array_equal(signal, kept)
     # at the cutoff the forward-backward Butterworth passes |H|^2 = 1/2
     t8 = np.arange(0.0, 2.0 + 1e-9, 1 / FS)
     amp8, phase8 = _amplitude_phase(lowpass(np.sin(2 * np.pi * 8 * t8), 1 / FS)[:-1], t8[:-1], 8.0)

@@ -170,6 +170,9 @@ class WalkingProblem:
 
         self.skeleton: Skeleton = build_skeleton(s.height or REFERENCE_HEIGHT, s.mass or REFERENCE_MASS)
         self.gait = GaitModel(self.gait_params, self.skeleton)
+        if s.backpack_kg > self.skeleton.mass:
+            raise ValueError(f"backpack of {s.backpack_kg:g} kg is heavier than the subject "
+                             f"({self.skeleton.mass:g} kg); accepted up to one body mass")
         model = load_model(height=s.height, mass=s.mass)
         self.loads = ()
         if s.backpack_kg > 0:
