@@ -81,8 +81,7 @@ def _erd_robots_dir() -> Path | None:
 @functools.lru_cache(maxsize=None)
 def _erd_model(relpath: str, freeflyer: bool) -> pin.Model:
     robots = _erd_robots_dir()
-    if robots is None:
-        pytest.skip("example-robot-data is not installed (no cmeel.prefix/share/example-robot-data/robots)")
+    assert robots is not None, "example-robot-data (a gaitkit dependency) is not installed"
     path = robots / relpath
     assert path.is_file(), f"example-robot-data is installed but {path} is missing"
     if freeflyer:
@@ -91,12 +90,7 @@ def _erd_model(relpath: str, freeflyer: bool) -> pin.Model:
 
 
 def _gaitkit_model_module():
-    """``gaitkit.model`` if it exists; skip only when the module is genuinely absent.
-
-    An existing module that fails to import is a test failure, not a skip.
-    """
-    if importlib.util.find_spec("gaitkit.model") is None:
-        pytest.skip("gaitkit.model does not exist yet (55-DOF skeleton loader)")
+    """``gaitkit.model`` (a failure to import it is a test failure, never a skip)."""
     return importlib.import_module("gaitkit.model")
 
 

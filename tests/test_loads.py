@@ -22,13 +22,10 @@ def get_model(name: str) -> pin.Model:
     if name == "gaitkit":
         import gaitkit.model
 
-        if not hasattr(gaitkit.model, "load_model"):
-            pytest.skip("gaitkit.model.load_model not available yet")
         return gaitkit.model.load_model()
     pattern = "cmeel.prefix/share/example-robot-data"
     prefixes = sorted({Path(p) for s in sys.path for p in glob.glob(str(Path(s) / pattern))})
-    if not prefixes:
-        pytest.skip("example-robot-data not installed")
+    assert prefixes, "example-robot-data (a gaitkit dependency) is not installed"
     urdf = prefixes[0] / "robots/talos_data/robots/talos_reduced.urdf"
     model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
     model.addFrame(

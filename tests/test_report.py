@@ -113,9 +113,6 @@ def test_report_notes_a_missing_or_failing_validation(tmp_path, monkeypatch):
 
 
 def test_report_with_gaitkit_validation(tmp_path):
-    validation = pytest.importorskip("gaitkit.validation")
-    if not hasattr(validation, "validate_result"):
-        pytest.skip("gaitkit.validation has no validate_result")
     d = make_result(tmp_path / "ok")
     page = write_report(d, replay=False).read_text(encoding="utf-8")
     section = page.split("<h2>Validation</h2>")[1].split("<h2>")[0]

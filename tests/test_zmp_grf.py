@@ -39,8 +39,7 @@ BODY_WEIGHT_TOL = 1e-8
 def _talos() -> pin.Model:
     pattern = "cmeel.prefix/share/example-robot-data"
     prefixes = sorted({Path(p) for s in sys.path for p in glob.glob(str(Path(s) / pattern))})
-    if not prefixes:
-        pytest.skip("example-robot-data not installed")
+    assert prefixes, "example-robot-data (a gaitkit dependency) is not installed"
     urdf = prefixes[0] / "robots/talos_data/robots/talos_reduced.urdf"
     model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
     torso = model.getJointId("torso_2_joint")
@@ -54,8 +53,6 @@ def _talos() -> pin.Model:
 def _gaitkit() -> pin.Model:
     import gaitkit.model
 
-    if not hasattr(gaitkit.model, "load_model"):
-        pytest.skip("gaitkit.model.load_model not available yet")
     return gaitkit.model.load_model()
 
 
