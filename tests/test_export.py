@@ -11,13 +11,13 @@ from gaitkit.dofs import DOF_NAMES, DOF_TABLE
 from gaitkit.export import (COORDINATES_MOT, EVENTS_CSV, GRF_MOT, GRF_XML, STRIDE_CSV, center_of_pressure,
                             export_result, read_mot, to_opensim)
 from gaitkit.gait import _convex_hull
-from gaitkit.mirror import mirror_matrix
 from gaitkit.model import create_data
 from gaitkit.presets import neutral_coordinates
 from gaitkit.results import WalkResult, save_result
 from gaitkit.stride import build_strides
 from gaitkit.walking.output import sample_trajectory
 from gaitkit.walking.problem import WalkingProblem
+from _helpers import summary_of, symmetric_step
 
 I = DOF_NAMES.index
 N_SAMPLES = 51
@@ -28,26 +28,6 @@ def problem():
     return WalkingProblem()
 
 
-def summary_of(problem, success):
-    g = problem.gait_params
-    return {"success": success, "status": "solved" if success else "not solved", "message": "test",
-            "inputs": {"gait": {"speed": g.speed, "step_length": g.step_length, "alpha": g.alpha, "beta": g.beta},
-                       "subject": {"height": problem.skeleton.height, "mass": problem.skeleton.mass}}}
-
-
-def symmetric_step(problem, seed=1):
-    """A step satisfying Eq. (33): the initial guess perturbed, its last two control points mirrored."""
-    S, e = mirror_matrix()
-    L = problem.gait_params.step_length
-    P = problem.control_points(problem.initial_guess()).copy()
-    m = P.shape[0]
-    rng = np.random.default_rng(seed)
-    free = np.unique(problem.free % len(DOF_NAMES))
-    scale = np.where(np.isin(free, [I("pelvis_tx"), I("pelvis_ty"), I("pelvis_tz")]), 0.01, 0.05)
-    P[: m - 2, free] += scale * rng.normal(size=(m - 2, free.size))
-    P[m - 1] = S @ P[0] + L * e
-    P[m - 2] = S @ (2 * P[0] - P[1]) + L * e
-    return sample_trajectory(problem, P.reshape(-1)[problem.free], N_SAMPLES)
 
 
 def frame_positions(problem, q, names):
@@ -79,7 +59,7 @@ def static_pose_over_left_foot(problem):
 @pytest.fixture(scope="module")
 def result_dir(tmp_path_factory, problem):
     d = tmp_path_factory.mktemp("walk") / "result"
-    save_result(WalkResult(summary=summary_of(problem, False), arrays=symmetric_step(problem)), d)
+    save_result(WalkResult(summary=summary_of(problem, False), arrays=symmetric_step(problem, n_samples=N_SAMPLES)), d)
     return d
 
 

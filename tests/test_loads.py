@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from _helpers import two_step_finite_differences
 
 from gaitkit.loads import G, LB_KG, Backpack, PointForce, add_backpack_mass, parse_mass
 from gaitkit.model import create_data
@@ -217,30 +218,7 @@ def _two_step_fd(name: str):
     q, v, a = random_state(model, np.random.default_rng(5))
     loads = [Backpack.from_weight("80lb")]
     keys = ("tau", "zmp", "grf", "mz")
-
-    def outputs(q_, v_, a_):
-        res = two_step(model, data, q_, v_, a_, mode=DOUBLE[name], loads=loads, derivatives=False)
-        return {key: np.asarray(getattr(res, key), dtype=float) for key in keys}
-
-    eps = 1e-6
-    fd = {}
-    for var in "qva":
-        cols = {key: [] for key in keys}
-        for k in range(model.nv):
-            step = np.zeros(model.nv)
-            step[k] = eps
-            if var == "q":
-                plus = outputs(pin.integrate(model, q, step), v, a)
-                minus = outputs(pin.integrate(model, q, -step), v, a)
-            elif var == "v":
-                plus, minus = outputs(q, v + step, a), outputs(q, v - step, a)
-            else:
-                plus, minus = outputs(q, v, a + step), outputs(q, v, a - step)
-            for key in keys:
-                cols[key].append((plus[key] - minus[key]) / (2 * eps))
-        for key in keys:
-            fd[key, var] = np.moveaxis(np.array(cols[key]), 0, -1)
-    return two_step(model, data, q, v, a, mode=DOUBLE[name], loads=loads), fd
+    return two_step_finite_differences(model, data, q, v, a, mode=DOUBLE[name], loads=loads, keys=keys)
 
 
 @pytest.mark.parametrize("name", MODELS)

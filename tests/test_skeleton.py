@@ -9,7 +9,7 @@ import pytest
 from gaitkit.dofs import BODY_DOF_NAMES, DOF_NAMES, DOF_TABLE, DOFS, dof
 from gaitkit.model import create_data, frame_id, load_model
 from gaitkit.presets import coordinate_bounds, frozen_dofs, neutral_coordinates
-from gaitkit.segments import LINKS, TABLE_I, TABLE_I_TOTAL_MASS
+from gaitkit.segments import LINKS, TABLE_I_TOTAL_MASS
 from gaitkit.skeleton import build_skeleton
 from gaitkit.sources import SOURCES
 

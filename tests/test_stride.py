@@ -11,8 +11,8 @@ from gaitkit.model import create_data
 from gaitkit.stride import (REFLECTION, build_strides, gait_events, mirror_step, reflect_point, reflect_wrench,
                             shift_wrench, stride_from_result, symmetry_residual)
 from gaitkit.two_step import two_step
-from gaitkit.walking.output import sample_trajectory
 from gaitkit.walking.problem import WalkingProblem
+from _helpers import symmetric_step
 
 N_SAMPLES = 101
 SIDE_SWAP = {"l": "r", "r": "l"}
@@ -23,32 +23,10 @@ def problem():
     return WalkingProblem()
 
 
-def symmetric_step(problem, seed=1, n_samples=N_SAMPLES):
-    """A step that satisfies Eq. (33) exactly, with motion in every free DOF (vertical included).
-
-    The initial guess is perturbed in its free control points, and the last two control points of
-    the clamped cubic splines are set from the first two so that ``c(T) = S c(0) + L e`` and
-    ``c'(T) = S c'(0)`` (``c'(0) ~ P1 - P0``, ``c'(T) ~ P_m - P_m-1`` with the same factor).
-    """
-    S, e = mirror_matrix()
-    L = problem.gait_params.step_length
-    P = problem.control_points(problem.initial_guess()).copy()
-    m = P.shape[0]
-    rng = np.random.default_rng(seed)
-    free = np.unique(problem.free % len(DOF_NAMES))
-    scale = np.where(np.isin(free, [DOF_NAMES.index(n) for n in ("pelvis_tx", "pelvis_ty", "pelvis_tz")]),
-                     0.01, 0.05)  # m for the pelvis translations, rad for the angles
-    P[: m - 2, free] += scale * rng.normal(size=(m - 2, free.size))
-    P[m - 1] = S @ P[0] + L * e
-    P[m - 2] = S @ (2 * P[0] - P[1]) + L * e
-    x = P.reshape(-1)[problem.free]
-    np.testing.assert_array_equal(problem.full_x(x), P.reshape(-1))  # frozen DOFs untouched
-    return sample_trajectory(problem, x, n_samples)
-
 
 @pytest.fixture(scope="module")
 def step(problem):
-    return symmetric_step(problem)
+    return symmetric_step(problem, n_samples=N_SAMPLES)
 
 
 @pytest.fixture(scope="module")

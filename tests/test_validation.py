@@ -10,7 +10,6 @@ import pytest
 from scipy.optimize import brentq
 
 from gaitkit.dofs import DOF_NAMES
-from gaitkit.mirror import mirror_matrix
 from gaitkit.model import create_data
 from gaitkit.presets import neutral_coordinates
 from gaitkit.results import WalkResult, save_result
@@ -20,6 +19,7 @@ from gaitkit.validation import (GRAVITY, PCT, QUANTITIES, limb_signals, load_ref
                                 write_validation_plots)
 from gaitkit.walking.output import sample_trajectory
 from gaitkit.walking.problem import WalkingProblem
+from _helpers import summary_of, symmetric_step
 
 I = DOF_NAMES.index
 
@@ -29,26 +29,6 @@ def problem():
     return WalkingProblem()
 
 
-def summary_of(problem, success):
-    g = problem.gait_params
-    return {"success": success, "status": "solved" if success else "not solved", "message": "test result",
-            "inputs": {"gait": {"speed": g.speed, "step_length": g.step_length, "alpha": g.alpha, "beta": g.beta},
-                       "subject": {"height": problem.skeleton.height, "mass": problem.skeleton.mass}}}
-
-
-def symmetric_step(problem, seed=1, n_samples=101):
-    """A step satisfying Eq. (33): the initial guess perturbed, its last two control points mirrored."""
-    S, e = mirror_matrix()
-    L = problem.gait_params.step_length
-    P = problem.control_points(problem.initial_guess()).copy()
-    m = P.shape[0]
-    rng = np.random.default_rng(seed)
-    free = np.unique(problem.free % len(DOF_NAMES))
-    scale = np.where(np.isin(free, [I("pelvis_tx"), I("pelvis_ty"), I("pelvis_tz")]), 0.01, 0.05)
-    P[: m - 2, free] += scale * rng.normal(size=(m - 2, free.size))
-    P[m - 1] = S @ P[0] + L * e
-    P[m - 2] = S @ (2 * P[0] - P[1]) + L * e
-    return sample_trajectory(problem, P.reshape(-1)[problem.free], n_samples)
 
 
 def static_step(problem, c):

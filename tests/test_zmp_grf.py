@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from _helpers import two_step_finite_differences
 
 from gaitkit.grf import distribute_grf, resolve_support, split_weights, split_wrench, transport_wrench
 from gaitkit.loads import Backpack
@@ -313,30 +314,7 @@ def finite_differences(name: str, support: str, backpack: bool):
     q, v, a = random_state(model, np.random.default_rng(10))
     mode = mode_of(name, support)
     loads = [Backpack(20.0)] if backpack else None
-
-    def outputs(q_, v_, a_):
-        res = two_step(model, data, q_, v_, a_, mode=mode, loads=loads, derivatives=False)
-        return {key: np.asarray(getattr(res, key), dtype=float) for key in OUTPUTS}
-
-    fd = {}
-    for var in "qva":
-        columns = {key: [] for key in OUTPUTS}
-        for k in range(model.nv):
-            step = np.zeros(model.nv)
-            step[k] = EPS
-            if var == "q":
-                plus = outputs(pin.integrate(model, q, step), v, a)
-                minus = outputs(pin.integrate(model, q, -step), v, a)
-            elif var == "v":
-                plus, minus = outputs(q, v + step, a), outputs(q, v - step, a)
-            else:
-                plus, minus = outputs(q, v, a + step), outputs(q, v, a - step)
-            for key in OUTPUTS:
-                columns[key].append((plus[key] - minus[key]) / (2 * EPS))
-        for key in OUTPUTS:
-            fd[key, var] = np.moveaxis(np.array(columns[key]), 0, -1)
-    analytic = two_step(model, data, q, v, a, mode=mode, loads=loads)
-    return analytic, fd
+    return two_step_finite_differences(model, data, q, v, a, mode=mode, loads=loads, keys=OUTPUTS, eps=EPS)
 
 
 @pytest.mark.parametrize("var", list("qva"))

@@ -1,0 +1,75 @@
+"""Shared test helpers: synthetic steps and result summaries, finite differences of the two-step algorithm.
+
+Imported by the test modules as ``from _helpers import ...`` (pytest puts ``tests/`` on the path).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from gaitkit.dofs import DOF_NAMES
+from gaitkit.mirror import mirror_matrix
+from gaitkit.two_step import two_step
+from gaitkit.walking.output import sample_trajectory
+
+_PELVIS_TRANSLATIONS = [DOF_NAMES.index(n) for n in ("pelvis_tx", "pelvis_ty", "pelvis_tz")]
+
+
+def summary_of(problem, success: bool, message: str = "test") -> dict:
+    """A minimal ``result.json`` summary for a synthetic step of ``problem``."""
+    g = problem.gait_params
+    return {"success": success, "status": "solved" if success else "not solved", "message": message,
+            "inputs": {"gait": {"speed": g.speed, "step_length": g.step_length, "alpha": g.alpha, "beta": g.beta},
+                       "subject": {"height": problem.skeleton.height, "mass": problem.skeleton.mass}}}
+
+
+def symmetric_step(problem, seed: int = 1, n_samples: int = 101) -> dict:
+    """A step that satisfies Eq. (33) exactly, with motion in every free DOF (vertical included).
+
+    The initial guess is perturbed in its free control points, and the last two control points of
+    the clamped cubic splines are set from the first two so that ``c(T) = S c(0) + L e`` and
+    ``c'(T) = S c'(0)`` (``c'(0) ~ P1 - P0``, ``c'(T) ~ P_m - P_m-1`` with the same factor).
+    """
+    S, e = mirror_matrix()
+    L = problem.gait_params.step_length
+    P = problem.control_points(problem.initial_guess()).copy()
+    m = P.shape[0]
+    rng = np.random.default_rng(seed)
+    free = np.unique(problem.free % len(DOF_NAMES))
+    scale = np.where(np.isin(free, _PELVIS_TRANSLATIONS), 0.01, 0.05)  # m for translations, rad for angles
+    P[: m - 2, free] += scale * rng.normal(size=(m - 2, free.size))
+    P[m - 1] = S @ P[0] + L * e
+    P[m - 2] = S @ (2 * P[0] - P[1]) + L * e
+    x = P.reshape(-1)[problem.free]
+    np.testing.assert_array_equal(problem.full_x(x), P.reshape(-1))  # frozen DOFs untouched
+    return sample_trajectory(problem, x, n_samples)
+
+
+def two_step_finite_differences(model, data, q, v, a, *, mode, loads, keys, eps=1e-6):
+    """Central differences of the two-step outputs ``keys`` along the tangent space of q, and v, a.
+
+    Returns ``(analytic TwoStepResult, {(key, "q"|"v"|"a"): array (..., nv)})``.
+    """
+    def outputs(q_, v_, a_):
+        res = two_step(model, data, q_, v_, a_, mode=mode, loads=loads, derivatives=False)
+        return {key: np.asarray(getattr(res, key), dtype=float) for key in keys}
+
+    fd = {}
+    for var in "qva":
+        columns = {key: [] for key in keys}
+        for k in range(model.nv):
+            step = np.zeros(model.nv)
+            step[k] = eps
+            if var == "q":
+                plus = outputs(pin.integrate(model, q, step), v, a)
+                minus = outputs(pin.integrate(model, q, -step), v, a)
+            elif var == "v":
+                plus, minus = outputs(q, v + step, a), outputs(q, v - step, a)
+            else:
+                plus, minus = outputs(q, v, a + step), outputs(q, v, a - step)
+            for key in keys:
+                columns[key].append((plus[key] - minus[key]) / (2 * eps))
+        for key in keys:
+            fd[key, var] = np.moveaxis(np.array(columns[key]), 0, -1)
+    return two_step(model, data, q, v, a, mode=mode, loads=loads), fd
