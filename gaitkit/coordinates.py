@@ -81,8 +81,18 @@ class CoordinateMap:
         -------
         dy_dc, dy_dcd, dy_dcdd : (N, n_out, 55), columns in gaitkit's coordinate order.
         """
-        jac = root_coordinates_to_freeflyer_jacobians(np.atleast_2d(c)[:, :6], np.atleast_2d(cd)[:, :6],
-                                                      np.atleast_2d(cdd)[:, :6])
+        jac = self.root_jacobians(c, cd, cdd)
+        return self.chain_rule_root(jac, dy_dq, dy_dv, dy_da)
+
+    def root_jacobians(self, c, cd, cdd):
+        """The root chart's Jacobians (``RootChartJacobians``, each (N, 6, 6)) at (N, 55) coordinates;
+        compute them once per time grid and pass them to :meth:`chain_rule_root`."""
+        return root_coordinates_to_freeflyer_jacobians(np.atleast_2d(c)[:, :6], np.atleast_2d(cd)[:, :6],
+                                                       np.atleast_2d(cdd)[:, :6])
+
+    def chain_rule_root(self, jac, dy_dq, dy_dv, dy_da):
+        """:meth:`chain_rule` with the root chart's Jacobians ``jac`` already computed
+        (shapes broadcast: ``jac`` fields (N, 6, 6) or (6, 6) with ``dy_*`` (N, n_out, 55) or (n_out, 55))."""
         perm = self.idx_v
         out = []
         q_r, v_r, a_r = dy_dq[..., :6], dy_dv[..., :6], dy_da[..., :6]

@@ -275,12 +275,13 @@ class WalkingProblem:
         return blocks
 
     # ------------------------------------------------------------------ evaluation
-    def _node_jacobian(self, k: int, dy_dq, dy_dv, dy_da, c, cd, cdd) -> np.ndarray:
-        """d y / d x_full (n_out, m*55) at node k from Pinocchio-space derivatives (n_out, 55)."""
-        d_c, d_cd, d_cdd = self.cmap.chain_rule(c[k:k + 1], cd[k:k + 1], cdd[k:k + 1],
-                                                dy_dq[None], dy_dv[None], dy_da[None])
-        out = (np.einsum("oj,i->oij", d_c[0], self.B0[k]) + np.einsum("oj,i->oij", d_cd[0], self.B1[k])
-               + np.einsum("oj,i->oij", d_cdd[0], self.B2[k]))
+    def _node_jacobian(self, k: int, dy_dq, dy_dv, dy_da, c=None, cd=None, cdd=None) -> np.ndarray:
+        """d y / d x_full (n_out, m*55) at node k from Pinocchio-space derivatives (n_out, 55)
+        (Eq. 37), with the node's root-chart Jacobians computed once per evaluation."""
+        jac = self._root_jac_nodes[k]
+        d_c, d_cd, d_cdd = self.cmap.chain_rule_root(jac, dy_dq, dy_dv, dy_da)
+        out = (d_c[:, None, :] * self.B0[k][None, :, None] + d_cd[:, None, :] * self.B1[k][None, :, None]
+               + d_cdd[:, None, :] * self.B2[k][None, :, None])
         return out.reshape(out.shape[0], -1)
 
     def evaluate(self, x: np.ndarray) -> Evaluation:
@@ -295,6 +296,8 @@ class WalkingProblem:
         P = self.control_points(x)
         c, cd, cdd = self.B0 @ P, self.B1 @ P, self.B2 @ P
         q, v, a = self.cmap.to_pinocchio(c, cd, cdd)
+        jac = self.cmap.root_jacobians(c, cd, cdd)
+        self._root_jac_nodes = [type(jac)(*(f[k] for f in jac)) for k in range(len(self.t_nodes))]
         nv = model.nv
         zeros = np.zeros((1, nv))
         gp = self.gait
