@@ -16,7 +16,8 @@ import platform
 import time
 
 from gaitkit.gait import GaitParameters
-from gaitkit.walking.problem import WalkingSettings
+from gaitkit.sqp import SQPSettings, solve
+from gaitkit.walking.problem import WalkingProblem, WalkingSettings
 from gaitkit.walking.solve import predict_walking
 
 
@@ -51,9 +52,6 @@ def main() -> None:
     print(_row("slsqp", slsqp, t_slsqp))
     # Second comparison: effort minimisation only, both from gaitkit's feasible point (SLSQP
     # cannot start from q = 0, where the straight legs make the contact Jacobian singular).
-    from gaitkit.walking.problem import WalkingProblem
-    from gaitkit.sqp import SQPSettings, solve
-
     problem = WalkingProblem(gait, settings)
     feas = solve(problem, problem.initial_guess(), SQPSettings(), phase="feasibility")
     t = time.perf_counter()

@@ -14,7 +14,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict
 
 import numpy as np
 
@@ -156,4 +156,4 @@ def predict_walking(gait: GaitParameters | None = None, settings: WalkingSetting
     return WalkResult(summary=summary, arrays=arrays)
 
 
-__all__ = ["predict_walking", "SOLVERS", "WalkingSettings", "GaitParameters", "replace"]
+__all__ = ["predict_walking", "SOLVERS", "WalkingSettings", "GaitParameters"]
