@@ -32,10 +32,6 @@ class CoordinateMap:
             raise ValueError(f"expected a free-flyer skeleton model with nv = {N_COORDINATES}, got nv = {model.nv}")
         self.nq, self.nv = model.nq, model.nv
         self.idx_q, self.idx_v = body_dof_indices(model)
-        # v = P c_dot for the body block: column k of the coordinate Jacobian goes to v-index idx_v[k]
-        self.coordinate_of_v = np.empty(self.nv, dtype=int)
-        self.coordinate_of_v[:6] = -1
-        self.coordinate_of_v[self.idx_v] = np.arange(6, N_COORDINATES)
 
     def to_pinocchio(self, c, cd, cdd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Pinocchio ``q, v, a`` of coordinates ``c, cd, cdd`` of shape (55,) or (N, 55)."""

@@ -27,10 +27,8 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import glob
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -38,29 +36,18 @@ import pinocchio as pin
 from gaitkit.grf import contact_point, resolve_support, split_wrench
 from gaitkit.loads import Backpack
 from gaitkit.model import create_data
+from gaitkit.reference_models import talos_with_backpack_frame
 from gaitkit.two_step import two_step
 from gaitkit.zmp import external_forces_local, root_wrench_world, zmp_from_wrench
 
 
 def load_benchmark_model(name: str):
-    """(model, double-support mode, label); falls back to Talos if gaitkit's model is missing."""
+    """(model, double-support mode, label): gaitkit's skeleton, or Talos for comparison."""
     if name == "gaitkit":
-        import gaitkit.model
+        from gaitkit.model import load_model
 
-        if hasattr(gaitkit.model, "load_model"):
-            return gaitkit.model.load_model(), ("toe_r", "heel_l"), "gaitkit 55-DOF skeleton"
-        print("note: gaitkit.model.load_model does not exist yet; benchmarking Talos instead")
-    pattern = "cmeel.prefix/share/example-robot-data"
-    prefixes = sorted({Path(p) for s in sys.path for p in glob.glob(str(Path(s) / pattern))})
-    if not prefixes:
-        raise SystemExit("example-robot-data is not installed (pip install example-robot-data)")
-    urdf = prefixes[0] / "robots/talos_data/robots/talos_reduced.urdf"
-    model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
-    model.addFrame(
-        pin.Frame("backpack", model.getJointId("torso_2_joint"), model.getFrameId("torso_2_link"),
-                  pin.SE3(np.eye(3), np.array([-0.12, 0.0, 0.25])), pin.FrameType.OP_FRAME)
-    )  # fmt: skip
-    return model, ("right_sole_link", "left_sole_link"), "Talos (example-robot-data)"
+        return load_model(), ("toe_r", "heel_l"), "gaitkit 55-DOF skeleton"
+    return talos_with_backpack_frame(), ("right_sole_link", "left_sole_link"), "Talos (example-robot-data)"
 
 
 def walking_like_state(model: pin.Model, seed: int = 0):

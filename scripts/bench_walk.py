@@ -37,6 +37,14 @@ def main() -> None:
     gait = GaitParameters()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}")
+    problem = WalkingProblem(gait, settings)
+    x = problem.initial_guess()
+    n_eval = 20
+    t = time.perf_counter()
+    for k in range(n_eval):
+        problem.evaluate(x + k * 1e-9)  # distinct points: no cache hits
+    print(f"one evaluation (objective, constraints, all Jacobians): "
+          f"{(time.perf_counter() - t) / n_eval * 1e3:.1f} ms")
     t = time.perf_counter()
     sqp = predict_walking(gait, settings, solver="sqp", verbose=False)
     t_sqp = time.perf_counter() - t
@@ -52,7 +60,6 @@ def main() -> None:
     print(_row("slsqp", slsqp, t_slsqp))
     # Second comparison: effort minimisation only, both from gaitkit's feasible point (SLSQP
     # cannot start from q = 0, where the straight legs make the contact Jacobian singular).
-    problem = WalkingProblem(gait, settings)
     feas = solve(problem, problem.initial_guess(), SQPSettings(), phase="feasibility")
     t = time.perf_counter()
     sqp2 = predict_walking(gait, settings, solver="sqp", x0=feas.x, feasibility_first=False, verbose=False)

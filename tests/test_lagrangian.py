@@ -18,13 +18,13 @@ import functools
 import importlib
 import importlib.metadata
 import importlib.util
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
+
+from gaitkit.reference_models import example_robot_data_dir
 
 from gaitkit.lagrangian import (
     ExternalLoad,
@@ -61,27 +61,11 @@ def assert_close(actual, expected, rtol, what=""):
 # ------------------------------------------------------------------------------------------------
 # Models
 # ------------------------------------------------------------------------------------------------
-def _erd_robots_dir() -> Path | None:
-    """``<prefix>/share/example-robot-data/robots`` of the installed example-robot-data wheel."""
-    rel = Path("cmeel.prefix") / "share" / "example-robot-data" / "robots"
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-        candidate = Path(dist.locate_file(rel))
-        if candidate.is_dir():
-            return candidate
-    except importlib.metadata.PackageNotFoundError:
-        pass
-    for entry in sys.path:
-        candidate = Path(entry) / rel
-        if candidate.is_dir():
-            return candidate
-    return None
 
 
 @functools.lru_cache(maxsize=None)
 def _erd_model(relpath: str, freeflyer: bool) -> pin.Model:
-    robots = _erd_robots_dir()
-    assert robots is not None, "example-robot-data (a gaitkit dependency) is not installed"
+    robots = example_robot_data_dir()
     path = robots / relpath
     assert path.is_file(), f"example-robot-data is installed but {path} is missing"
     if freeflyer:

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import functools
-import glob
-import sys
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -14,6 +11,7 @@ from _helpers import two_step_finite_differences
 
 from gaitkit.loads import G, LB_KG, Backpack, PointForce, add_backpack_mass, parse_mass
 from gaitkit.model import create_data
+from gaitkit.reference_models import talos_with_backpack_frame
 from gaitkit.two_step import two_step
 from gaitkit.zmp import force_cross_matrix
 
@@ -24,16 +22,7 @@ def get_model(name: str) -> pin.Model:
         import gaitkit.model
 
         return gaitkit.model.load_model()
-    pattern = "cmeel.prefix/share/example-robot-data"
-    prefixes = sorted({Path(p) for s in sys.path for p in glob.glob(str(Path(s) / pattern))})
-    assert prefixes, "example-robot-data (a gaitkit dependency) is not installed"
-    urdf = prefixes[0] / "robots/talos_data/robots/talos_reduced.urdf"
-    model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
-    model.addFrame(
-        pin.Frame("backpack", model.getJointId("torso_2_joint"), model.getFrameId("torso_2_link"),
-                  pin.SE3(np.eye(3), np.array([-0.12, 0.0, 0.25])), pin.FrameType.OP_FRAME)
-    )  # fmt: skip
-    return model
+    return talos_with_backpack_frame()
 
 
 MODELS = ["gaitkit", "talos"]

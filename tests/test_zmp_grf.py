@@ -17,9 +17,6 @@ with spherical hips, so that multi-DOF joints exercise the derivative mask:
 from __future__ import annotations
 
 import functools
-import glob
-import sys
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -29,6 +26,7 @@ from _helpers import two_step_finite_differences
 from gaitkit.grf import distribute_grf, resolve_support, split_weights, split_wrench, transport_wrench
 from gaitkit.loads import Backpack
 from gaitkit.model import create_data
+from gaitkit.reference_models import talos_with_backpack_frame
 from gaitkit.two_step import TwoStepResult, real_torques, two_step, two_step_batch
 from gaitkit.zmp import NoZMPError, active_resultant, zmp, zmp_from_wrench
 
@@ -38,17 +36,7 @@ BODY_WEIGHT_TOL = 1e-8
 
 # --------------------------------------------------------------------------- models
 def _talos() -> pin.Model:
-    pattern = "cmeel.prefix/share/example-robot-data"
-    prefixes = sorted({Path(p) for s in sys.path for p in glob.glob(str(Path(s) / pattern))})
-    assert prefixes, "example-robot-data (a gaitkit dependency) is not installed"
-    urdf = prefixes[0] / "robots/talos_data/robots/talos_reduced.urdf"
-    model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
-    torso = model.getJointId("torso_2_joint")
-    model.addFrame(
-        pin.Frame("backpack", torso, model.getFrameId("torso_2_link"),
-                  pin.SE3(np.eye(3), np.array([-0.12, 0.0, 0.25])), pin.FrameType.OP_FRAME)
-    )  # fmt: skip
-    return model
+    return talos_with_backpack_frame()
 
 
 def _gaitkit() -> pin.Model:

@@ -217,7 +217,6 @@ class WalkingProblem:
         self._cache: Evaluation | None = None
         self._static = self._static_blocks()
         self._layout = None
-        self.n_evaluations = 0
         #: at a trial point without a ZMP, return NaN (solvers backtrack) instead of raising
         self.nan_on_free_fall = True
         self._ensure_layout()  # fixes the constraint rows (c_lower, c_upper, labels)
@@ -275,7 +274,7 @@ class WalkingProblem:
         return blocks
 
     # ------------------------------------------------------------------ evaluation
-    def _node_jacobian(self, k: int, dy_dq, dy_dv, dy_da, c=None, cd=None, cdd=None) -> np.ndarray:
+    def _node_jacobian(self, k: int, dy_dq, dy_dv, dy_da) -> np.ndarray:
         """d y / d x_full (n_out, m*55) at node k from Pinocchio-space derivatives (n_out, 55)
         (Eq. 37), with the node's root-chart Jacobians computed once per evaluation."""
         jac = self._root_jac_nodes[k]
@@ -291,7 +290,6 @@ class WalkingProblem:
             return self._cache
         if x.shape != (self.n,) or not np.all(np.isfinite(x)):
             raise ValueError(f"x must be a finite array of shape ({self.n},), got shape {x.shape}")
-        self.n_evaluations += 1
         model, data, kd = self.model, self.data, self.kin_data
         P = self.control_points(x)
         c, cd, cdd = self.B0 @ P, self.B1 @ P, self.B2 @ P
@@ -316,13 +314,12 @@ class WalkingProblem:
             for key in node_out:
                 node_out[key].append(getattr(r, key))
             tau_b = r.tau[self.body_v]
-            jt = self._node_jacobian(k, r.dtau_dq[self.body_v], r.dtau_dv[self.body_v], r.dtau_da[self.body_v],
-                                     c, cd, cdd)
+            jt = self._node_jacobian(k, r.dtau_dq[self.body_v], r.dtau_dv[self.body_v], r.dtau_da[self.body_v])
             # rows scaled by |tau|max: the limit is [-1, 1] and the tolerance relative to the strength
             blocks.append(Block("torque", tau_b / tmax, jt / tmax[:, None], -np.ones_like(tmax), np.ones_like(tmax),
                                 [f"torque@{k}:{n}" for n in BODY_DOF_NAMES]))
             # the ground must push (F_z > 0) for a ZMP to exist: keep a margin of MIN_FZ body weights
-            fz_jac = self._node_jacobian(k, r.dwrench_dq[2:3], r.dwrench_dv[2:3], r.dwrench_da[2:3], c, cd, cdd)
+            fz_jac = self._node_jacobian(k, r.dwrench_dq[2:3], r.dwrench_dv[2:3], r.dwrench_da[2:3])
             blocks.append(Block("vertical_grf", r.wrench[2:3] / self.body_weight, fz_jac / self.body_weight,
                                 np.array([MIN_FZ]), np.array([np.inf]), [f"vertical_grf@{k}"]))
             sw = math.sqrt(self.quad_weights[k])
@@ -330,7 +327,7 @@ class WalkingProblem:
             res_jac.append((sw / tmax)[:, None] * jt)
             # ZMP in the support polygon (30)
             G, h = polygon_halfplanes(gp.support_polygon(mode))
-            zj = self._node_jacobian(k, r.dzmp_dq[:2], r.dzmp_dv[:2], r.dzmp_da[:2], c, cd, cdd)
+            zj = self._node_jacobian(k, r.dzmp_dq[:2], r.dzmp_dv[:2], r.dzmp_da[:2])
             blocks.append(Block("zmp", G @ r.zmp[:2], G @ zj, np.full(len(h), -np.inf), h,
                                 [f"zmp@{k}:edge{i}" for i in range(len(h))]))
             # kinematics of the marker points
@@ -357,13 +354,13 @@ class WalkingProblem:
                     vals.append(np.concatenate([[pos[name][2]], vel[name]])[rows])
                     jq = np.vstack([dpos[name][2:3], dvel_dq[name]])[rows]
                     jv = np.vstack([zeros, dvel_dv[name]])[rows]
-                    jacs.append(self._node_jacobian(k, jq, jv, np.zeros((len(rows), nv)), c, cd, cdd))
+                    jacs.append(self._node_jacobian(k, jq, jv, np.zeros((len(rows), nv))))
                     lows.append(np.zeros(len(rows)))
                     ups.append(np.zeros(len(rows)))
                     labs += [f"contact@{k}:{name}:{w}" for w in np.array(["z", "vx", "vy", "vz"])[rows]]
                 else:
                     vals.append(pos[name][2:3])
-                    jacs.append(self._node_jacobian(k, dpos[name][2:3], zeros, zeros, c, cd, cdd))
+                    jacs.append(self._node_jacobian(k, dpos[name][2:3], zeros, zeros))
                     lows.append(np.zeros(1))
                     ups.append(np.full(1, np.inf))
                     labs.append(f"clearance@{k}:{name}")
@@ -377,7 +374,7 @@ class WalkingProblem:
                 de1 = dpos[f"wrist_{arm}"][0] - dpos[f"shoulder_{arm}"][0]
                 de2 = dpos[f"ankle_{leg}"][0] - dpos[f"hip_{leg}"][0]
                 vals.append(e1 * e2)
-                jacs.append(self._node_jacobian(k, (e2 * de1 + e1 * de2)[None], zeros, zeros, c, cd, cdd))
+                jacs.append(self._node_jacobian(k, (e2 * de1 + e1 * de2)[None], zeros, zeros))
                 labs.append(f"arm_leg@{k}:arm_{arm}")
             coupling = Block("arm_leg", np.array(vals), np.vstack(jacs), np.zeros(2), np.full(2, np.inf), labs)
             vals, jacs, labs = [], [], []
@@ -386,7 +383,7 @@ class WalkingProblem:
                 dist = float(np.linalg.norm(d))
                 dd = (d / max(dist, 1e-12)) @ (dpos[f"wrist_{side}"] - dpos[f"hip_{side}"])
                 vals.append(dist - WRIST_RADIUS - HIP_RADIUS)
-                jacs.append(self._node_jacobian(k, dd[None], zeros, zeros, c, cd, cdd))
+                jacs.append(self._node_jacobian(k, dd[None], zeros, zeros))
                 labs.append(f"self_avoidance@{k}:{side}")
             avoid = Block("self_avoidance", np.array(vals), np.vstack(jacs), np.zeros(2), np.full(2, np.inf), labs)
             blocks += [coupling, avoid]
@@ -395,8 +392,7 @@ class WalkingProblem:
                 vals, jacs, tg, labs = [], [], [], []
                 for name in mode.contacts:
                     vals.append(pos[name][:2])
-                    jacs.append(self._node_jacobian(k, dpos[name][:2], np.zeros((2, nv)), np.zeros((2, nv)),
-                                                    c, cd, cdd))
+                    jacs.append(self._node_jacobian(k, dpos[name][:2], np.zeros((2, nv)), np.zeros((2, nv))))
                     tg.append(gp.contact_target(name, mode)[:2])
                     labs += [f"placement@{k}:{name}:{w}" for w in "xy"]
                 tg = np.concatenate(tg)
