@@ -4,6 +4,10 @@ ends with ``speedup_vs_slsqp: X``.
 
     python scripts/bench_walk.py [--control-points M] [--nodes-per-interval K] [--slsqp-max-iterations N]
 
+Run it single-threaded (``OMP_NUM_THREADS=1``) for reproducible paths: multithreaded BLAS
+reductions differ in the last bit from run to run, and the SQP path (hence which local
+minimum it reaches) can depend on that.
+
 Both solvers run the paper's two phases (feasibility from q = 0, then effort); SLSQP gets the same
 problem object (values and analytic Jacobians).  Figures depend on the machine: report them with it.
 """
@@ -18,6 +22,7 @@ import time
 from gaitkit.gait import GaitParameters
 from gaitkit.sqp import SQPSettings, solve
 from gaitkit.walking.problem import WalkingProblem, WalkingSettings
+from gaitkit.walking.scipy_solvers import solve_scipy
 from gaitkit.walking.solve import predict_walking
 
 
@@ -32,11 +37,13 @@ def main() -> None:
     ap.add_argument("--control-points", type=int, default=WalkingSettings().control_points)
     ap.add_argument("--nodes-per-interval", type=int, default=WalkingSettings().nodes_per_interval)
     ap.add_argument("--skip-slsqp", action="store_true")
+    ap.add_argument("--slsqp-max-iterations", type=int, default=3000,
+                    help="SLSQP's iteration limit in the effort-phase comparison (default 3000: let it converge)")
     args = ap.parse_args()
     settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval)
     gait = GaitParameters()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
-          f"{platform.python_version()}")
+          f"{platform.python_version()}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
     problem = WalkingProblem(gait, settings)
     x = problem.initial_guess()
     n_eval = 20
@@ -65,19 +72,20 @@ def main() -> None:
     sqp2 = predict_walking(gait, settings, solver="sqp", x0=feas.x, feasibility_first=False, verbose=False)
     t_sqp2 = time.perf_counter() - t
     t = time.perf_counter()
-    slsqp2 = predict_walking(gait, settings, solver="slsqp", x0=feas.x, feasibility_first=False, verbose=False)
+    out = solve_scipy(problem, feas.x, method="SLSQP", max_iterations=args.slsqp_max_iterations)
     t_slsqp2 = time.perf_counter() - t
     print(f"effort phase only, from the same feasible point (found in {feas.timings['total']:.2f} s):")
     print(_row("sqp", sqp2, t_sqp2))
-    print(_row("slsqp", slsqp2, t_slsqp2))
+    print(f"{'slsqp':<8} wall {t_slsqp2:8.2f} s  iterations {out['iterations']:5d}  objective {out['objective']:.6g}  "
+          f"max violation {out['max_violation']:.2e}  success {out['success']}  ({out['status']}: {out['message']})")
     if slsqp.success:
         print(f"speedup_vs_slsqp: {t_slsqp / t_sqp:.2f}")
-    elif slsqp2.success:
+    elif out["success"]:
         print("(SLSQP failed from q = 0; the speedup is that of the effort phase from the feasible point)")
         print(f"speedup_vs_slsqp: {t_slsqp2 / t_sqp2:.2f}")
     else:
         print("(SLSQP converged in neither comparison: no speedup can be stated; "
-              f"SLSQP ran {t_slsqp2:.1f} s to its stop, gaitkit's SQP {t_sqp2:.1f} s to convergence)")
+              f"SLSQP ran {t_slsqp2:.1f} s to its stop, gaitkit's SQP {t_sqp2:.1f} s)")
         print("speedup_vs_slsqp: nan")
 
 

@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import proxsuite
@@ -105,6 +105,9 @@ class QPStep:
         From the elastic QP.
     finite : bool
         ``d, y, z`` are finite.
+    target_max : float or None
+        Max violation of the QP's own (normal-step) targets, when those replaced
+        the linearised bounds (``SQPSettings.normal_step``); None otherwise.
     """
 
     d: np.ndarray
@@ -116,6 +119,7 @@ class QPStep:
     lin_l1: float
     elastic: bool
     finite: bool
+    target_max: float | None = None
 
 
 def _configure(qp, settings: SQPSettings) -> None:
@@ -186,8 +190,10 @@ class SubproblemSolver:
         Resolved elastic formulation (see :meth:`solve_elastic`).
     """
 
-    def __init__(self, data: ProblemData, settings: SQPSettings) -> None:
+    def __init__(self, data: ProblemData, settings: SQPSettings, normal_step: bool | None = None) -> None:
         self.data, self.settings = data, settings
+        #: use the composite-step targets (:meth:`_composite_targets`); default: the setting
+        self.normal_step = settings.normal_step if normal_step is None else bool(normal_step)
         n, eq, ineq = data.n, data.eq, data.ineq
         self._normal = _Holder(n, eq.size, ineq.size, settings)
         self._elastic: dict[tuple, _ElasticQP] = {}
@@ -273,11 +279,14 @@ class SubproblemSolver:
             C = J[d.ineq] if d.ineq.size else None
             b, l, u = self._bounds(c, relax)
             lb, ub = self.step_box(x)
+            self._relaxed = None
+            if self.normal_step:
+                b, l, u = self._composite_targets(J, A, C, b, l, u, lb, ub)
             if self._screening and not polish:
                 screened = self._solve_screened(H, g, A, b, C, l, u, lb, ub, c, J)
                 if screened is not None:
                     self._last = (c, J, x, lb, ub)
-                    return screened
+                    return self._with_targets(screened, A, C)
             settings = self._normal.qp.settings
             if polish:
                 settings.eps_abs = max(1e-3 * self.settings.qp_eps_abs, 1e-14)
@@ -287,9 +296,109 @@ class SubproblemSolver:
                 settings.eps_abs = self.settings.qp_eps_abs
             self._last = (c, J, x, lb, ub)
             self._last_screen = None
-            return self._unpack(res, c, J, lb, ub, elastic=False)
+            return self._with_targets(self._unpack(res, c, J, lb, ub, elastic=False), A, C)
         finally:
             self.time += time.perf_counter() - t0
+
+    def _with_targets(self, step: QPStep, A, C) -> QPStep:
+        """Attach the violation of the normal-step targets (see :meth:`_composite_targets`)."""
+        if self._relaxed is None or not step.finite:
+            return step
+        b, l, u = self._relaxed
+        worst = 0.0
+        if A is not None:
+            worst = float(np.max(np.abs(A @ step.d - b), initial=0.0))
+        if C is not None:
+            cd = C @ step.d
+            worst = max(worst, float(np.max(np.maximum(l - cd, cd - u), initial=0.0)))
+        return replace(step, target_max=worst)
+
+    def _composite_targets(self, J, A, C, b, l, u, lb, ub):
+        """Right-hand sides that the step box can meet (Byrd-Omojokun normal step).
+
+        The normal step ``n`` is the regularised least-squares correction of the
+        equality rows and of the violated inequality rows (towards their violated
+        bound), ``n(lam) = M^T (M M^T + lam I)^-1 r``, with ``lam >= 0`` the
+        smallest for which ``n`` stays within 0.8 of the trust region, then clipped
+        into 0.8 of the step box.  Only when the trust region cuts the minimum-norm
+        correction (``lam > 0``); otherwise the QP keeps its own right-hand sides.  The QP then asks ``A d = A n`` instead of ``b``,
+        and an inequality row is loosened to admit ``C n`` where ``n`` leaves it
+        violated: ``d = n`` is feasible, so the QP is always consistent, and it
+        reduces the linearised violation as far as the step box allows.  When ``n``
+        meets every target (within ``1e-3`` of the QP tolerance) nothing changes.
+        """
+        data = self.data
+        eq, ineq = data.eq, data.ineq
+        parts, targets = [], []
+        if eq.size:
+            parts.append(A)
+            targets.append(b)
+        if ineq.size:
+            low, high = l > 0, u < 0
+            viol = low | high
+            if viol.any():
+                parts.append(C[viol])
+                targets.append(np.where(low, l, u)[viol])
+        if not parts:
+            return b, l, u
+        M, r = np.vstack(parts), np.concatenate(targets)
+        if not np.any(r):
+            return b, l, u
+        U, sig, Vt = np.linalg.svd(M, full_matrices=False)
+        keep = sig > 1e-12 * sig[0]
+        U, sig, Vt = U[:, keep], sig[keep], Vt[keep]
+        ur = U.T @ r
+
+        def step(lam: float) -> np.ndarray:
+            return Vt.T @ (sig / (sig * sig + lam) * ur)
+
+        limit = 0.8 * self.radius
+        n = step(0.0)
+        if not (np.max(np.abs(n)) > limit):
+            # the trust region does not cut the least-squares correction: keep the QP as
+            # it is (variable bounds alone are left to the QP and its fallbacks)
+            return b, l, u
+        if True:
+            lo_l, hi_l = 0.0, float(sig[0] ** 2)
+            while np.max(np.abs(step(hi_l))) > limit:
+                hi_l *= 10.0
+            for _ in range(40):
+                mid = math.sqrt(max(lo_l, 1e-300) * hi_l) if lo_l > 0 else 1e-12 * hi_l
+                if np.max(np.abs(step(mid))) > limit:
+                    lo_l = mid
+                else:
+                    hi_l = mid
+                if lo_l > 0 and hi_l <= 1.5 * lo_l:
+                    break
+            n = step(hi_l)
+        # ratio test: the largest theta <= 1 keeping theta n inside the step box and every
+        # inequality row that d = 0 satisfies satisfied (no row made worse)
+        theta = 1.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            for lo_, hi_, val in ((lb, ub, n),) + (((l, u, C @ n),) if ineq.size else ()):
+                ok = (lo_ <= 0) & (hi_ >= 0)
+                t_hi = np.where(ok & (val > 0), hi_ / val, np.inf)
+                t_lo = np.where(ok & (val < 0), lo_ / val, np.inf)
+                theta = min(theta, float(np.min(t_hi, initial=np.inf)), float(np.min(t_lo, initial=np.inf)))
+        n = 0.99 * max(theta, 0.0) * n
+        if (np.abs(M @ n - r).sum() > 0.9 * np.abs(r).sum()
+                and np.max(np.abs(r)) > 10.0 * self.settings.tol_feasibility):
+            # the box allows (almost) no progress on a large violation: a stationary point
+            # of the violation or a bound in the way; leave it to the fallbacks (elastic
+            # mode, which detects infeasibility). Tolerance-level violations along
+            # ill-conditioned directions are kept as they are while the step optimises.
+            return b, l, u
+        tol = 1e-3 * self.feasibility_tolerance
+        if eq.size:
+            an = A @ n
+            if np.max(np.abs(an - b), initial=0.0) > tol:
+                b = an
+        if ineq.size:
+            cn = C @ n
+            l = np.where(cn < l - tol, cn, l)
+            u = np.where(cn > u + tol, cn, u)
+        self._relaxed = (b, l, u)
+        return b, l, u
 
     def _solve_screened(self, H, g, A, b, C, l, u, lb, ub, c, J) -> QPStep | None:
         """The normal QP on the inequality rows that can become active, verified on all rows.
@@ -408,6 +517,8 @@ class SubproblemSolver:
         """
         if not step.finite or step.status in ("primal_infeasible", "dual_infeasible"):
             return False
+        if step.target_max is not None:
+            return step.target_max <= self.feasibility_tolerance
         return step.lin_max <= self.feasibility_tolerance
 
     # -- elastic -----------------------------------------------------------------------

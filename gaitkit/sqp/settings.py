@@ -148,6 +148,12 @@ class SQPSettings:
         active and verify the left-out rows on its solution (added back and
         re-solved when violated), see ``SubproblemSolver._solve_screened``.
         Only with at least 64 inequality rows.
+    normal_step : bool, default True
+        Replace the right-hand sides of the normal QP by what a regularised
+        least-squares normal step inside the step box achieves (Byrd & Omojokun's
+        composite step; see ``SubproblemSolver._composite_targets``), so that the QP
+        is consistent by construction even when the equality Jacobian is
+        ill-conditioned and the trust region small.
     trust_radius_initial : float, default inf
     trust_radius_min : float, default 1e-8
     verbose : bool, default False
@@ -183,6 +189,7 @@ class SQPSettings:
     qp_update_preconditioner: bool = True
     trust_region: bool = True
     qp_screening: bool = True
+    normal_step: bool = True
     trust_radius_initial: float = math.inf
     trust_radius_min: float = 1e-8
     verbose: bool = False

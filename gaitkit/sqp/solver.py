@@ -3,7 +3,9 @@
 At each iterate ``x_k``:
 
 1. evaluate ``f, g, c, J`` (and the residual) once (:class:`~.evaluation.Evaluator`);
-2. build ``H`` (:class:`~.hessian.HessianModel`) and solve the normal QP; if its
+2. build ``H`` (:class:`~.hessian.HessianModel`) and solve the normal QP (in the
+   optimisation phase with composite-step targets when the trust region cuts the
+   least-squares constraint correction, :meth:`~.qp.SubproblemSolver._composite_targets`); if its
    linearised constraints look inconsistent (ProxQP reports infeasibility or the
    recomputed residual exceeds ``max(0.1 tol_feasibility, 100 qp_eps_abs)``),
    re-solve it once from a cold start (ProxQP's infeasibility test misfires on
@@ -153,7 +155,9 @@ class _SQP:
         self.ev = Evaluator(problem, data, use_objective=not self.feasibility)
         self.hess: HessianModel | None = None      # built after the first evaluation
         self.hessian_base = "proximal" if self.feasibility else "?"
-        self.qps = SubproblemSolver(data, settings)
+        # The composite-step targets serve the optimisation phase; measured on the walking
+        # problem they stall the feasibility phase (least-norm steps already target feasibility).
+        self.qps = SubproblemSolver(data, settings, normal_step=settings.normal_step and not self.feasibility)
         self.mu = settings.initial_penalty
         self.rho = settings.elastic_weight
         self._after_elastic = False

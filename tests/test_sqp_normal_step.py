@@ -1,0 +1,142 @@
+"""The composite-step (normal-step) targets of the normal QP, gaitkit.sqp.qp.
+
+The situation they exist for: an ill-conditioned equality Jacobian whose small violation
+needs a step far beyond the trust region, so the plain QP is inconsistent.  Checked here
+on a small problem against properties that must hold whatever ProxQP does: d = theta n is
+feasible for the targets, the targets make the QP consistent, no row gets worse, and with
+a radius that does not cut the correction nothing changes.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gaitkit.sqp import FunctionProblem, SQPSettings
+from gaitkit.sqp.merit import violation
+from gaitkit.sqp.problem import ProblemData
+from gaitkit.sqp.qp import SubproblemSolver
+
+EPS = 1e-3  # near-dependence of the two equality rows
+
+
+def _data(x_lower=None, x_upper=None):
+    # two equality rows with nearly parallel gradients, one inequality row x0 + x2 <= 1
+    # (the functions are never called: the QP layer only reads the dimensions and bounds)
+    p = FunctionProblem(3, constraints=lambda x: np.zeros(3), constraints_jacobian=lambda x: np.zeros((3, 3)),
+                        c_lower=[0.0, 0.0, -np.inf], c_upper=[0.0, 0.0, 1.0],
+                        x_lower=x_lower, x_upper=x_upper)
+    return ProblemData.from_problem(p)
+
+
+def _qp():
+    J = np.array([[1.0, 1.0, 0.0], [1.0, 1.0 + EPS, 0.0], [1.0, 0.0, 1.0]])
+    # rows violated by 1e-4 and 2e-4: fixing both exactly needs |d_1| ~ 0.1 (1e-4 / EPS)
+    c = np.array([1e-4, 2e-4, 0.0])
+    return np.eye(3), np.array([0.0, 0.0, 1.0]), c, J
+
+
+def _lin_violation(data, c, J, d):
+    return violation(c + J @ d, data.c_lower, data.c_upper)
+
+
+def test_plain_qp_is_inconsistent_inside_a_small_trust_region():
+    data = _data()
+    H, g, c, J = _qp()
+    qps = SubproblemSolver(data, SQPSettings(), normal_step=False)
+    qps.radius = 0.01
+    step = qps.solve(H, g, c, J, np.zeros(3))
+    assert not qps.consistent(step)
+
+
+def test_normal_step_targets_make_the_qp_consistent_and_reduce_the_violation():
+    data = _data()
+    H, g, c, J = _qp()
+    qps = SubproblemSolver(data, SQPSettings(), normal_step=True)
+    qps.radius = 0.01
+    step = qps.solve(H, g, c, J, np.zeros(3))
+    assert step.target_max is not None
+    assert qps.consistent(step) and step.status == "solved"
+    assert np.max(np.abs(step.d)) <= 0.01 + 1e-12
+    v0 = violation(c, data.c_lower, data.c_upper)[1]
+    # the QP meets its targets, and they lie strictly between "do nothing" and "fix all"
+    assert step.lin_l1 < v0
+    assert step.lin_l1 > 0.0
+
+
+def test_normal_step_is_feasible_for_its_own_targets():
+    data = _data()
+    H, g, c, J = _qp()
+    qps = SubproblemSolver(data, SQPSettings(), normal_step=True)
+    qps.radius = 0.01
+    A, C = J[data.eq], J[data.ineq]
+    b, l, u = qps._bounds(c)
+    lb, ub = qps.step_box(np.zeros(3))
+    b2, l2, u2 = qps._composite_targets(J, A, C, b, l, u, lb, ub)
+    # rebuild n from the targets: b2 = A n with n in the row space of A, inside the box
+    n = np.linalg.lstsq(A, b2, rcond=None)[0]
+    assert np.all(n >= lb - 1e-12) and np.all(n <= ub + 1e-12)
+    assert np.allclose(A @ n, b2, atol=1e-12)
+    cn = C @ n
+    assert np.all(cn >= l2 - 1e-12) and np.all(cn <= u2 + 1e-12)
+    # no row worse than at d = 0: the inequality row was satisfied and still is, un-loosened
+    assert np.array_equal(l2, l) and np.array_equal(u2, u)
+    assert np.all(np.abs(b2 - b) <= np.abs(b))
+
+
+def test_targets_unchanged_when_the_trust_region_does_not_cut():
+    data = _data()
+    H, g, c, J = _qp()
+    for radius in (math.inf, 10.0):
+        plain = SubproblemSolver(data, SQPSettings(), normal_step=False)
+        comp = SubproblemSolver(data, SQPSettings(), normal_step=True)
+        plain.radius = comp.radius = radius
+        s1 = plain.solve(H, g, c, J, np.zeros(3))
+        s2 = comp.solve(H, g, c, J, np.zeros(3))
+        assert s2.target_max is None
+        assert np.array_equal(s1.d, s2.d)
+        assert s1.lin_max <= 1e-6
+
+
+def test_large_violation_without_progress_is_left_to_the_elastic_mode():
+    # a violation far above the tolerance that the box cannot reduce: no targets, so the
+    # solver's fallbacks (elastic QP, infeasibility detection) see the inconsistency
+    data = _data(x_lower=[-np.inf, 0.0, -np.inf], x_upper=[np.inf, 0.0, np.inf])
+    H, g, _, J = _qp()
+    J = np.array([[0.0, 1.0, 0.0], [0.0, 1.0 + EPS, 0.0], [1.0, 0.0, 1.0]])
+    c = np.array([1.0, 1.0, 0.0])
+    qps = SubproblemSolver(data, SQPSettings(), normal_step=True)
+    qps.radius = 0.01
+    step = qps.solve(H, g, c, J, np.zeros(3))
+    assert step.target_max is None
+    assert not qps.consistent(step)
+
+
+def test_feasibility_phase_does_not_use_the_targets():
+    from gaitkit.sqp.solver import _SQP
+
+    p = FunctionProblem(1, objective=lambda x: float(x[0] ** 2), objective_gradient=lambda x: 2 * x)
+    data = ProblemData.from_problem(p)
+    assert _SQP(p, data, SQPSettings(), "feasibility", None).qps.normal_step is False
+    assert _SQP(p, data, SQPSettings(), "optimize", None).qps.normal_step is True
+    assert _SQP(p, data, SQPSettings(normal_step=False), "optimize", None).qps.normal_step is False
+
+
+@pytest.mark.parametrize("normal_step", [True, False])
+def test_solver_converges_on_the_ill_conditioned_problem(normal_step):
+    # min x2^2 + (x0 - 1)^2 s.t. x0 + x1 = 0, x0 + (1 + EPS) x1 + x1^3 = 0: the solution is 0
+    from gaitkit.sqp import minimize
+
+    res = minimize(lambda x: (x[0] - 1) ** 2 + x[2] ** 2,
+                   [0.3, -0.2999, 0.1],
+                   jac=lambda x: np.array([2 * (x[0] - 1), 0.0, 2 * x[2]]),
+                   constraints=[{"type": "eq",
+                                 "fun": lambda x: np.array([x[0] + x[1], x[0] + (1 + EPS) * x[1] + x[1] ** 3]),
+                                 "jac": lambda x: np.array([[1.0, 1.0, 0.0],
+                                                            [1.0, 1 + EPS + 3 * x[1] ** 2, 0.0]])}],
+                   options={"normal_step": normal_step, "tol_feasibility": 1e-8, "tol_optimality": 1e-8,
+                            "trust_radius_initial": 0.01, "max_iterations": 300})
+    assert res.success
+    np.testing.assert_allclose(res.x, 0.0, atol=1e-4)
