@@ -74,7 +74,7 @@ def test_normal_step_is_feasible_for_its_own_targets():
     A, C = J[data.eq], J[data.ineq]
     b, l, u = qps._bounds(c)
     lb, ub = qps.step_box(np.zeros(3))
-    b2, l2, u2 = qps._composite_targets(J, A, C, b, l, u, lb, ub)
+    b2, l2, u2 = qps._composite_targets(A, C, b, l, u, lb, ub)
     # rebuild n from the targets: b2 = A n with n in the row space of A, inside the box
     n = np.linalg.lstsq(A, b2, rcond=None)[0]
     assert np.all(n >= lb - 1e-12) and np.all(n <= ub + 1e-12)

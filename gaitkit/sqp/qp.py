@@ -281,7 +281,7 @@ class SubproblemSolver:
             lb, ub = self.step_box(x)
             self._relaxed = None
             if self.normal_step:
-                b, l, u = self._composite_targets(J, A, C, b, l, u, lb, ub)
+                b, l, u = self._composite_targets(A, C, b, l, u, lb, ub)
             if self._screening and not polish:
                 screened = self._solve_screened(H, g, A, b, C, l, u, lb, ub, c, J)
                 if screened is not None:
@@ -313,19 +313,22 @@ class SubproblemSolver:
             worst = max(worst, float(np.max(np.maximum(l - cd, cd - u), initial=0.0)))
         return replace(step, target_max=worst)
 
-    def _composite_targets(self, J, A, C, b, l, u, lb, ub):
+    def _composite_targets(self, A, C, b, l, u, lb, ub):
         """Right-hand sides that the step box can meet (Byrd-Omojokun normal step).
 
         The normal step ``n`` is the regularised least-squares correction of the
         equality rows and of the violated inequality rows (towards their violated
-        bound), ``n(lam) = M^T (M M^T + lam I)^-1 r``, with ``lam >= 0`` the
-        smallest for which ``n`` stays within 0.8 of the trust region, then clipped
-        into 0.8 of the step box.  Only when the trust region cuts the minimum-norm
-        correction (``lam > 0``); otherwise the QP keeps its own right-hand sides.  The QP then asks ``A d = A n`` instead of ``b``,
-        and an inequality row is loosened to admit ``C n`` where ``n`` leaves it
-        violated: ``d = n`` is feasible, so the QP is always consistent, and it
-        reduces the linearised violation as far as the step box allows.  When ``n``
-        meets every target (within ``1e-3`` of the QP tolerance) nothing changes.
+        bound), ``n(lam) = M^T (M M^T + lam I)^-1 r``.  Only when the trust region
+        cuts the minimum-norm correction ``n(0)`` is anything changed: then ``lam``
+        is the smallest (by bisection) keeping ``n`` within 0.8 of the radius, and
+        ``n`` is shortened by a ratio test to stay inside the step box and keep
+        every row that ``d = 0`` satisfies satisfied.  The QP then asks
+        ``A d = A n`` instead of ``b`` and lets a violated inequality row stop at
+        ``C n``: ``d = n`` is feasible, so the QP is consistent, no row is asked to
+        get worse, and the linearised violation falls as far as the box allows.
+        A large violation (over 10 feasibility tolerances) that the box cannot
+        reduce by 10 % is left to the fallbacks (elastic mode, infeasibility
+        detection).  Sets ``self._relaxed`` to the targets when they are used.
         """
         data = self.data
         eq, ineq = data.eq, data.ineq
@@ -358,19 +361,18 @@ class SubproblemSolver:
             # the trust region does not cut the least-squares correction: keep the QP as
             # it is (variable bounds alone are left to the QP and its fallbacks)
             return b, l, u
-        if True:
-            lo_l, hi_l = 0.0, float(sig[0] ** 2)
-            while np.max(np.abs(step(hi_l))) > limit:
-                hi_l *= 10.0
-            for _ in range(40):
-                mid = math.sqrt(max(lo_l, 1e-300) * hi_l) if lo_l > 0 else 1e-12 * hi_l
-                if np.max(np.abs(step(mid))) > limit:
-                    lo_l = mid
-                else:
-                    hi_l = mid
-                if lo_l > 0 and hi_l <= 1.5 * lo_l:
-                    break
-            n = step(hi_l)
+        lo_l, hi_l = 0.0, float(sig[0] ** 2)
+        while np.max(np.abs(step(hi_l))) > limit:
+            hi_l *= 10.0
+        for _ in range(40):
+            mid = math.sqrt(lo_l * hi_l) if lo_l > 0 else 1e-12 * hi_l
+            if np.max(np.abs(step(mid))) > limit:
+                lo_l = mid
+            else:
+                hi_l = mid
+            if lo_l > 0 and hi_l <= 1.5 * lo_l:
+                break
+        n = step(hi_l)
         # ratio test: the largest theta <= 1 keeping theta n inside the step box and every
         # inequality row that d = 0 satisfies satisfied (no row made worse)
         theta = 1.0
