@@ -38,25 +38,22 @@ def _qp():
     return np.eye(3), np.array([0.0, 0.0, 1.0]), c, J
 
 
-def _lin_violation(data, c, J, d):
-    return violation(c + J @ d, data.c_lower, data.c_upper)
+def _solve_at_zero(normal_step: bool, radius: float = 0.01):
+    """The QP of :func:`_qp` at x = 0 with the given trust radius: (data, solver, c, step)."""
+    data = _data()
+    H, g, c, J = _qp()
+    qps = SubproblemSolver(data, SQPSettings(), normal_step=normal_step)
+    qps.radius = radius
+    return data, qps, c, qps.solve(H, g, c, J, np.zeros(3))
 
 
 def test_plain_qp_is_inconsistent_inside_a_small_trust_region():
-    data = _data()
-    H, g, c, J = _qp()
-    qps = SubproblemSolver(data, SQPSettings(), normal_step=False)
-    qps.radius = 0.01
-    step = qps.solve(H, g, c, J, np.zeros(3))
+    _, qps, _, step = _solve_at_zero(normal_step=False)
     assert not qps.consistent(step)
 
 
 def test_normal_step_targets_make_the_qp_consistent_and_reduce_the_violation():
-    data = _data()
-    H, g, c, J = _qp()
-    qps = SubproblemSolver(data, SQPSettings(), normal_step=True)
-    qps.radius = 0.01
-    step = qps.solve(H, g, c, J, np.zeros(3))
+    data, qps, c, step = _solve_at_zero(normal_step=True)
     assert step.target_max is not None
     assert qps.consistent(step) and step.status == "solved"
     assert np.max(np.abs(step.d)) <= 0.01 + 1e-12
@@ -87,14 +84,9 @@ def test_normal_step_is_feasible_for_its_own_targets():
 
 
 def test_targets_unchanged_when_the_trust_region_does_not_cut():
-    data = _data()
-    H, g, c, J = _qp()
     for radius in (math.inf, 10.0):
-        plain = SubproblemSolver(data, SQPSettings(), normal_step=False)
-        comp = SubproblemSolver(data, SQPSettings(), normal_step=True)
-        plain.radius = comp.radius = radius
-        s1 = plain.solve(H, g, c, J, np.zeros(3))
-        s2 = comp.solve(H, g, c, J, np.zeros(3))
+        s1 = _solve_at_zero(False, radius)[3]
+        s2 = _solve_at_zero(True, radius)[3]
         assert s2.target_max is None
         assert np.array_equal(s1.d, s2.d)
         assert s1.lin_max <= 1e-6
