@@ -4,7 +4,7 @@ ends with ``speedup_vs_slsqp: X``.
 
     python scripts/bench_walk.py [--control-points M] [--nodes-per-interval K] [--slsqp-max-iterations N]
 
-Run it single-threaded (``OMP_NUM_THREADS=1``) for reproducible paths: multithreaded BLAS
+Run it single-threaded (``OMP_NUM_THREADS=1``) for steadier figures: multithreaded BLAS
 reductions differ in the last bit from run to run, and the SQP path (hence which local
 minimum it reaches) can depend on that.
 
@@ -19,11 +19,13 @@ import os
 import platform
 import time
 
+import numpy as np
+
 from gaitkit.gait import GaitParameters
 from gaitkit.sqp import SQPSettings, solve
 from gaitkit.walking.problem import WalkingProblem, WalkingSettings
 from gaitkit.walking.scipy_solvers import solve_scipy
-from gaitkit.walking.solve import predict_walking
+from gaitkit.walking.solve import WALKING_ITERATIONS_PER_RUN, predict_walking
 
 
 def _row(name, res, wall):
@@ -37,6 +39,8 @@ def main() -> None:
     ap.add_argument("--control-points", type=int, default=WalkingSettings().control_points)
     ap.add_argument("--nodes-per-interval", type=int, default=WalkingSettings().nodes_per_interval)
     ap.add_argument("--skip-slsqp", action="store_true")
+    ap.add_argument("--no-normal-step", action="store_true",
+                    help="gaitkit's SQP without the composite-step QP targets (SQPSettings.normal_step=False)")
     ap.add_argument("--slsqp-max-iterations", type=int, default=3000,
                     help="SLSQP's iteration limit in the effort-phase comparison (default 3000: let it converge)")
     args = ap.parse_args()
@@ -52,13 +56,20 @@ def main() -> None:
         problem.evaluate(x + k * 1e-9)  # distinct points: no cache hits
     print(f"one evaluation (objective, constraints, all Jacobians): "
           f"{(time.perf_counter() - t) / n_eval * 1e3:.1f} ms")
+    sqp_settings = SQPSettings(max_iterations=WALKING_ITERATIONS_PER_RUN, normal_step=not args.no_normal_step)
     t = time.perf_counter()
-    sqp = predict_walking(gait, settings, solver="sqp", verbose=False)
+    sqp = predict_walking(gait, settings, solver="sqp", sqp_settings=sqp_settings, verbose=False)
     t_sqp = time.perf_counter() - t
     counts = sqp.summary["problem"]
     print(f"problem: {counts['variables_full']} variables ({counts['variables_free']} free), "
           f"{counts['constraints']} constraints ({counts['equalities']} equalities), {counts['nodes']} nodes")
     print(_row("sqp", sqp, t_sqp))
+    # the conditioning of the contact rows (the reason for the composite step; see README)
+    feas = solve(problem, problem.initial_guess(), SQPSettings(), phase="feasibility")
+    eq = problem.c_lower == problem.c_upper
+    sv = np.linalg.svd(problem.constraints_jacobian(feas.x)[eq], compute_uv=False)
+    print(f"equality Jacobian at the feasible point: {int(eq.sum())} rows, singular values "
+          f"{sv[-1]:.2g}..{sv[0]:.3g}, condition number {sv[0] / sv[-1]:.2g}")
     if args.skip_slsqp:
         return
     t = time.perf_counter()
@@ -67,9 +78,9 @@ def main() -> None:
     print(_row("slsqp", slsqp, t_slsqp))
     # Second comparison: effort minimisation only, both from gaitkit's feasible point (SLSQP
     # cannot start from q = 0, where the straight legs make the contact Jacobian singular).
-    feas = solve(problem, problem.initial_guess(), SQPSettings(), phase="feasibility")
     t = time.perf_counter()
-    sqp2 = predict_walking(gait, settings, solver="sqp", x0=feas.x, feasibility_first=False, verbose=False)
+    sqp2 = predict_walking(gait, settings, solver="sqp", x0=feas.x, feasibility_first=False,
+                           sqp_settings=sqp_settings, verbose=False)
     t_sqp2 = time.perf_counter() - t
     t = time.perf_counter()
     out = solve_scipy(problem, feas.x, method="SLSQP", max_iterations=args.slsqp_max_iterations)
