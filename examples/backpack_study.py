@@ -48,10 +48,14 @@ def main(argv=None) -> None:
         dirs.append(d)
         _progress(i + 1, len(args.loads), f"{load}: {'ok' if result.success else 'NOT CONVERGED'}", started)
     print()
-    from gaitkit.plots import plot_backpack_comparison
+    from gaitkit.plots import plot_backpack_comparison, spine_bending_by_load
 
     for path in plot_backpack_comparison(dirs, out):
         print(f"wrote {path}")
+    print(f"solved in {time.perf_counter() - started:.1f} s; spine forward bending over the stride:")
+    for row in spine_bending_by_load(dirs):
+        print(f"  {row['backpack_kg']:6.2f} kg: mean {row['mean_deg']:5.1f} deg, peak {row['peak_deg']:5.1f} deg"
+              + ("" if row["success"] else "  (NOT CONVERGED)"))
 
 
 if __name__ == "__main__":

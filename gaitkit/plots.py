@@ -650,6 +650,24 @@ def spine_flexion(arr: dict) -> np.ndarray:
     return -np.degrees(sum(_coord(arr, n) for n in SPINE_EXTENSIONS))
 
 
+def _spine_bending(stride: dict) -> tuple[float, float]:
+    """Mean and peak forward bending of the spine (deg) over a (filtered) stride."""
+    flex = spine_flexion(stride)
+    return float(flex.mean()), float(flex.max())
+
+
+def spine_bending_by_load(directories) -> list[dict]:
+    """Spine forward bending of several results, ordered by load (the figures behind
+    ``backpack_spine_vs_load.png``): one dict per result with ``backpack_kg``, ``success``,
+    ``mean_deg`` and ``peak_deg`` over the low-pass-filtered stride."""
+    rds = sorted((load_result_data(d, n_strides=1) for d in directories), key=lambda r: r.backpack_kg)
+    rows = []
+    for r in rds:
+        mean, peak = _spine_bending(_filtered_stride(r))
+        rows.append({"backpack_kg": r.backpack_kg, "success": r.success, "mean_deg": mean, "peak_deg": peak})
+    return rows
+
+
 def _load_label(kg: float) -> str:
     if kg <= 0:
         return "no backpack"
@@ -740,8 +758,7 @@ def plot_backpack_comparison(directories, out_dir) -> list[Path]:
     fig = _new_figure(False, figsize=(7, 5))
     ax = fig.add_subplot(1, 1, 1)
     loads = np.array([r.backpack_kg for r in rds])
-    flex = [spine_flexion(st) for st in strides]
-    mean, peak = np.array([f.mean() for f in flex]), np.array([f.max() for f in flex])
+    mean, peak = np.array([_spine_bending(st) for st in strides]).T
     ax.plot(loads, mean, "o-", color=LEFT_RGB, label="mean over the stride")
     ax.plot(loads, peak, "s--", color=TRUNK_RGB, label="peak")
     for x, y, r in zip(loads, mean, rds):
@@ -761,5 +778,6 @@ def plot_backpack_comparison(directories, out_dir) -> list[Path]:
 
 
 __all__ = ["lowpass", "plot_result", "plot_backpack_comparison", "load_result_data", "ResultData",
-           "joint_centres", "mark_not_converged", "spine_flexion", "zmp_polygon_distances",
+           "joint_centres", "mark_not_converged", "spine_flexion", "spine_bending_by_load",
+           "zmp_polygon_distances",
            "CUTOFF_HZ", "FILTER_ORDER", "NOT_CONVERGED", "LABEL_RGB", "PLOT_FILES"]

@@ -11,7 +11,8 @@ import pytest
 from PIL import Image
 
 from gaitkit.plots import (LABEL_RGB, NOT_CONVERGED, PLOT_FILES, load_result_data, lowpass,
-                           plot_backpack_comparison, plot_result, spine_flexion, zmp_polygon_distances)
+                           plot_backpack_comparison, plot_result, spine_bending_by_load, spine_flexion,
+                           zmp_polygon_distances)
 
 
 # --------------------------------------------------------------------------- a result without a solve
@@ -225,5 +226,11 @@ def test_backpack_comparison(tmp_path):
     # the spine angle plotted against the load is the sum of the four spine joints' flexion
     flex = [spine_flexion(load_result_data(d, n_strides=1).strides).mean() for d in dirs]
     assert flex == pytest.approx([6.0, 3.0, 12.0], abs=1e-6)
+    # the same figures, ordered by load, as the backpack example prints them
+    rows = spine_bending_by_load(dirs)
+    assert [r["backpack_kg"] for r in rows] == pytest.approx([9.07, 18.14, 36.29])
+    assert [r["success"] for r in rows] == [True, True, False]
+    assert [r["mean_deg"] for r in rows] == pytest.approx([3.0, 6.0, 12.0], abs=1e-6)
+    assert [r["peak_deg"] for r in rows] == pytest.approx([3.0, 6.0, 12.0], abs=1e-6)
     with pytest.raises(ValueError):
         plot_backpack_comparison([], tmp_path / "none")
