@@ -28,8 +28,8 @@ from gaitkit.walking.scipy_solvers import solve_scipy
 from gaitkit.walking.solve import WALKING_ITERATIONS_PER_RUN, predict_walking
 
 
-def _row(name, res, wall):
-    s = res.summary
+def _row(name, s: dict, wall):
+    """One line of figures from a result summary (``WalkResult.summary`` or a SciPy result dict)."""
     return (f"{name:<8} wall {wall:8.2f} s  iterations {s['iterations']:5d}  objective {s['objective']:.6g}  "
             f"max violation {s['max_violation']:.2e}  success {s['success']}  ({s['status']})")
 
@@ -63,7 +63,7 @@ def main() -> None:
     counts = sqp.summary["problem"]
     print(f"problem: {counts['variables_full']} variables ({counts['variables_free']} free), "
           f"{counts['constraints']} constraints ({counts['equalities']} equalities), {counts['nodes']} nodes")
-    print(_row("sqp", sqp, t_sqp))
+    print(_row("sqp", sqp.summary, t_sqp))
     # the conditioning of the contact rows (the reason for the composite step; see README)
     feas = solve(problem, problem.initial_guess(), SQPSettings(), phase="feasibility")
     eq = problem.c_lower == problem.c_upper
@@ -75,7 +75,7 @@ def main() -> None:
     t = time.perf_counter()
     slsqp = predict_walking(gait, settings, solver="slsqp", verbose=False)
     t_slsqp = time.perf_counter() - t
-    print(_row("slsqp", slsqp, t_slsqp))
+    print(_row("slsqp", slsqp.summary, t_slsqp))
     # Second comparison: effort minimisation only, both from gaitkit's feasible point (SLSQP
     # cannot start from q = 0, where the straight legs make the contact Jacobian singular).
     t = time.perf_counter()
@@ -86,9 +86,8 @@ def main() -> None:
     out = solve_scipy(problem, feas.x, method="SLSQP", max_iterations=args.slsqp_max_iterations)
     t_slsqp2 = time.perf_counter() - t
     print(f"effort phase only, from the same feasible point (found in {feas.timings['total']:.2f} s):")
-    print(_row("sqp", sqp2, t_sqp2))
-    print(f"{'slsqp':<8} wall {t_slsqp2:8.2f} s  iterations {out['iterations']:5d}  objective {out['objective']:.6g}  "
-          f"max violation {out['max_violation']:.2e}  success {out['success']}  ({out['status']}: {out['message']})")
+    print(_row("sqp", sqp2.summary, t_sqp2))
+    print(_row("slsqp", out, t_slsqp2) + f"  {out['message']}")
     if slsqp.success:
         print(f"speedup_vs_slsqp: {t_slsqp / t_sqp:.2f}")
     elif out["success"]:

@@ -279,14 +279,14 @@ class SubproblemSolver:
             C = J[d.ineq] if d.ineq.size else None
             b, l, u = self._bounds(c, relax)
             lb, ub = self.step_box(x)
-            self._relaxed = None
-            if self.normal_step:
-                b, l, u = self._composite_targets(A, C, b, l, u, lb, ub)
+            targets = self._composite_targets(A, C, b, l, u, lb, ub) if self.normal_step else None
+            if targets is not None:
+                b, l, u = targets
             if self._screening and not polish:
                 screened = self._solve_screened(H, g, A, b, C, l, u, lb, ub, c, J)
                 if screened is not None:
                     self._last = (c, J, x, lb, ub)
-                    return self._with_targets(screened, A, C)
+                    return self._with_targets(screened, A, C, targets)
             settings = self._normal.qp.settings
             if polish:
                 settings.eps_abs = max(1e-3 * self.settings.qp_eps_abs, 1e-14)
@@ -296,15 +296,16 @@ class SubproblemSolver:
                 settings.eps_abs = self.settings.qp_eps_abs
             self._last = (c, J, x, lb, ub)
             self._last_screen = None
-            return self._with_targets(self._unpack(res, c, J, lb, ub, elastic=False), A, C)
+            return self._with_targets(self._unpack(res, c, J, lb, ub, elastic=False), A, C, targets)
         finally:
             self.time += time.perf_counter() - t0
 
-    def _with_targets(self, step: QPStep, A, C) -> QPStep:
-        """Attach the violation of the normal-step targets (see :meth:`_composite_targets`)."""
-        if self._relaxed is None or not step.finite:
+    @staticmethod
+    def _with_targets(step: QPStep, A, C, targets) -> QPStep:
+        """Attach the violation of the normal-step targets ``(b, l, u)`` (None: none used)."""
+        if targets is None or not step.finite:
             return step
-        b, l, u = self._relaxed
+        b, l, u = targets
         worst = 0.0
         if A is not None:
             worst = float(np.max(np.abs(A @ step.d - b), initial=0.0))
@@ -328,7 +329,7 @@ class SubproblemSolver:
         get worse, and the linearised violation falls as far as the box allows.
         A large violation (over 10 feasibility tolerances) that the box cannot
         reduce by 10 % is left to the fallbacks (elastic mode, infeasibility
-        detection).  Sets ``self._relaxed`` to the targets when they are used.
+        detection).  Returns the targets ``(b, l, u)``, or None when the QP keeps its own.
         """
         data = self.data
         eq, ineq = data.eq, data.ineq
@@ -343,10 +344,10 @@ class SubproblemSolver:
                 parts.append(C[viol])
                 targets.append(np.where(low, l, u)[viol])
         if not parts:
-            return b, l, u
+            return None
         M, r = np.vstack(parts), np.concatenate(targets)
         if not np.any(r):
-            return b, l, u
+            return None
         U, sig, Vt = np.linalg.svd(M, full_matrices=False)
         keep = sig > 1e-12 * sig[0]
         U, sig, Vt = U[:, keep], sig[keep], Vt[keep]
@@ -360,7 +361,7 @@ class SubproblemSolver:
         if not (np.max(np.abs(n)) > limit):
             # the trust region does not cut the least-squares correction: keep the QP as
             # it is (variable bounds alone are left to the QP and its fallbacks)
-            return b, l, u
+            return None
         lo_l, hi_l = 0.0, float(sig[0] ** 2)
         while np.max(np.abs(step(hi_l))) > limit:
             hi_l *= 10.0
@@ -389,7 +390,7 @@ class SubproblemSolver:
             # of the violation or a bound in the way; leave it to the fallbacks (elastic
             # mode, which detects infeasibility). Tolerance-level violations along
             # ill-conditioned directions are kept as they are while the step optimises.
-            return b, l, u
+            return None
         tol = 1e-3 * self.feasibility_tolerance
         if eq.size:
             an = A @ n
@@ -399,7 +400,6 @@ class SubproblemSolver:
             cn = C @ n
             l = np.where(cn < l - tol, cn, l)
             u = np.where(cn > u + tol, cn, u)
-        self._relaxed = (b, l, u)
         return b, l, u
 
     def _solve_screened(self, H, g, A, b, C, l, u, lb, ub, c, J) -> QPStep | None:
