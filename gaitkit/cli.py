@@ -97,6 +97,7 @@ def _cmd_walk(args: argparse.Namespace) -> int:
                           **({"alpha": args.alpha} if args.alpha is not None else {}),
                           **({"beta": args.beta} if args.beta is not None else {}))
     settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval,
+                               contact_nodes_per_interval=args.contact_nodes_per_interval,
                                height=args.height, mass=args.mass, backpack_kg=backpack_kg,
                                backpack_model=args.backpack_model)
     # validate everything that can be validated before the solve
@@ -219,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--control-points", type=int, default=6, help="B-spline control points per DOF (default %(default)s)")
     w.add_argument("--nodes-per-interval", type=int, default=2,
                    help="constraint nodes per knot interval (default %(default)s)")
+    w.add_argument("--contact-nodes-per-interval", type=int, default=None,
+                   help="nodes per knot interval with the contact equalities, a divisor of "
+                        "--nodes-per-interval (default: all; 4 and 2 give the paper's size)")
     w.add_argument("--max-iterations", type=int, default=None,
                    help="SQP iterations per run before a restart from the best iterate (default 50; up to 6 restarts)")
     w.add_argument("--backpack", default=None, help="backpack load, e.g. 20lb or 9kg (default none)")

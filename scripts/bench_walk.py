@@ -2,11 +2,15 @@
 from the same start, in one run.  Prints wall time, iterations, objective and violation of both and
 ends with ``speedup_vs_slsqp: X``.
 
-    python scripts/bench_walk.py [--control-points M] [--nodes-per-interval K] [--slsqp-max-iterations N]
+    python scripts/bench_walk.py [--control-points M] [--nodes-per-interval K]
+        [--contact-nodes-per-interval C] [--repeats R] [--slsqp-max-iterations N]
 
-Run it single-threaded (``OMP_NUM_THREADS=1``) for steadier figures: multithreaded BLAS
-reductions differ in the last bit from run to run, and the SQP path (hence which local
-minimum it reaches) can depend on that.
+The SQP path is chaotic in the last bits: the same problem from a start perturbed by 1e-9 (or
+with multithreaded BLAS, whose reductions differ in the last bit from run to run) can take a
+very different number of iterations and end at a different local minimum.  gaitkit's solves
+therefore run ``--repeats`` times, from the start and from copies perturbed by 1e-9 N(0, 1),
+and the bench prints every run and the median; the speedup is SLSQP's time over that median.
+Run it single-threaded (``OMP_NUM_THREADS=1``) so that runs do not compete for the cores.
 
 Both solvers run the paper's two phases (feasibility from q = 0, then effort); SLSQP gets the same
 problem object (values and analytic Jacobians).  Figures depend on the machine: report them with it.
@@ -34,17 +38,44 @@ def _row(name, s: dict, wall):
             f"max violation {s['max_violation']:.2e}  success {s['success']}  ({s['status']})")
 
 
+def _perturbed(problem, x, k: int) -> np.ndarray:
+    """``x`` for k = 0, else ``x + 1e-9 N(0, 1)`` (seed k) kept inside the bounds."""
+    if k == 0:
+        return x
+    noise = 1e-9 * np.random.default_rng(k).standard_normal(x.size)
+    return np.clip(x + noise, problem.x_lower, problem.x_upper)
+
+
+def _repeated(name, runs):
+    """Print the median row of repeated runs; returns the median wall time."""
+    walls = np.array([w for _, w in runs])
+    its = np.array([r.summary["iterations"] for r, _ in runs])
+    obj = np.array([r.summary["objective"] for r, _ in runs])
+    ok = sum(bool(r.summary["success"]) for r, _ in runs)
+    print(f"{name:<8} median of {len(runs)}: wall {np.median(walls):.2f} s (min {walls.min():.2f}, max "
+          f"{walls.max():.2f}), iterations {np.median(its):.0f} ({its.min()}..{its.max()}), objective "
+          f"{np.median(obj):.4g} ({obj.min():.4g}..{obj.max():.4g}), converged {ok}/{len(runs)}")
+    return float(np.median(walls))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--control-points", type=int, default=WalkingSettings().control_points)
     ap.add_argument("--nodes-per-interval", type=int, default=WalkingSettings().nodes_per_interval)
+    ap.add_argument("--contact-nodes-per-interval", type=int, default=None,
+                    help="nodes per knot interval with the contact equalities (4 and 2: the paper's size)")
+    ap.add_argument("--repeats", type=int, default=5,
+                    help="gaitkit solves per comparison, from the start and perturbed copies (default 5)")
     ap.add_argument("--skip-slsqp", action="store_true")
     ap.add_argument("--no-normal-step", action="store_true",
                     help="gaitkit's SQP without the composite-step QP targets (SQPSettings.normal_step=False)")
     ap.add_argument("--slsqp-max-iterations", type=int, default=3000,
                     help="SLSQP's iteration limit in the effort-phase comparison (default 3000: let it converge)")
     args = ap.parse_args()
-    settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval)
+    if args.repeats < 1:
+        ap.error(f"--repeats must be at least 1, got {args.repeats}")
+    settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval,
+                               contact_nodes_per_interval=args.contact_nodes_per_interval)
     gait = GaitParameters()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
@@ -57,13 +88,18 @@ def main() -> None:
     print(f"one evaluation (objective, constraints, all Jacobians): "
           f"{(time.perf_counter() - t) / n_eval * 1e3:.1f} ms")
     sqp_settings = SQPSettings(max_iterations=WALKING_ITERATIONS_PER_RUN, normal_step=not args.no_normal_step)
-    t = time.perf_counter()
-    sqp = predict_walking(gait, settings, solver="sqp", sqp_settings=sqp_settings, verbose=False)
-    t_sqp = time.perf_counter() - t
-    counts = sqp.summary["problem"]
+    counts = problem.counts()
     print(f"problem: {counts['variables_full']} variables ({counts['variables_free']} free), "
           f"{counts['constraints']} constraints ({counts['equalities']} equalities), {counts['nodes']} nodes")
-    print(_row("sqp", sqp.summary, t_sqp))
+    runs = []
+    for k in range(args.repeats):
+        t = time.perf_counter()
+        res = predict_walking(gait, settings, solver="sqp", x0=_perturbed(problem, x, k), sqp_settings=sqp_settings,
+                              verbose=False)
+        runs.append((res, time.perf_counter() - t))
+        print(_row(f"sqp#{k}", res.summary, runs[-1][1]), flush=True)
+    print("both phases from q = 0:")
+    t_sqp = _repeated("sqp", runs)
     # the conditioning of the contact rows (the reason for the composite step; see README)
     feas = solve(problem, problem.initial_guess(), SQPSettings(), phase="feasibility")
     eq = problem.c_lower == problem.c_upper
@@ -78,15 +114,18 @@ def main() -> None:
     print(_row("slsqp", slsqp.summary, t_slsqp))
     # Second comparison: effort minimisation only, both from gaitkit's feasible point (SLSQP
     # cannot start from q = 0, where the straight legs make the contact Jacobian singular).
-    t = time.perf_counter()
-    sqp2 = predict_walking(gait, settings, solver="sqp", x0=feas.x, feasibility_first=False,
-                           sqp_settings=sqp_settings, verbose=False)
-    t_sqp2 = time.perf_counter() - t
+    print(f"effort phase only, from the same feasible point (found in {feas.timings['total']:.2f} s):")
+    runs = []
+    for k in range(args.repeats):
+        t = time.perf_counter()
+        res = predict_walking(gait, settings, solver="sqp", x0=_perturbed(problem, feas.x, k),
+                              feasibility_first=False, sqp_settings=sqp_settings, verbose=False)
+        runs.append((res, time.perf_counter() - t))
+        print(_row(f"sqp#{k}", res.summary, runs[-1][1]), flush=True)
     t = time.perf_counter()
     out = solve_scipy(problem, feas.x, method="SLSQP", max_iterations=args.slsqp_max_iterations)
     t_slsqp2 = time.perf_counter() - t
-    print(f"effort phase only, from the same feasible point (found in {feas.timings['total']:.2f} s):")
-    print(_row("sqp", sqp2.summary, t_sqp2))
+    t_sqp2 = _repeated("sqp", runs)
     print(_row("slsqp", out, t_slsqp2) + f"  {out['message']}")
     if slsqp.success:
         print(f"speedup_vs_slsqp: {t_slsqp / t_sqp:.2f}")

@@ -61,6 +61,8 @@ def result_dir(tmp_path_factory):
 @pytest.mark.parametrize("argv, needle", [
     (["walk", "--control-points", "2", "--out", "{tmp}/w"], "control_points must be an integer >= 4"),
     (["walk", "--nodes-per-interval", "0", "--out", "{tmp}/w"], "nodes_per_interval"),
+    (["walk", "--nodes-per-interval", "4", "--contact-nodes-per-interval", "3", "--out", "{tmp}/w"],
+     "contact_nodes_per_interval"),
     (["walk", "--alpha", "nan", "--out", "{tmp}/w"], "alpha must lie in (0, 1)"),
     (["walk", "--backpack=-5kg", "--out", "{tmp}/w"], "-5"),
     (["walk", "--backpack=1e9kg", "--out", "{tmp}/w"], "heavier than the subject"),

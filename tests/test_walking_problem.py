@@ -119,11 +119,42 @@ def test_problem_size_at_the_papers_discretisation():
     assert counts["nodes"] == 7
     dense = WalkingProblem(settings=WalkingSettings(nodes_per_interval=4)).counts()
     assert 800 <= dense["constraints"] <= 1200  # the paper: 1036 (13 nodes)
+    paper = WalkingProblem(settings=WalkingSettings(nodes_per_interval=4, contact_nodes_per_interval=2)).counts()
+    assert paper["nodes"] == 13 and 900 <= paper["constraints"] <= 1100
+    assert paper["equalities"] == counts["equalities"]  # the contact equalities of the default grid
+
+
+def test_contact_grid_writes_equalities_at_its_nodes_and_non_penetration_between():
+    p = WalkingProblem(settings=WalkingSettings(control_points=5, nodes_per_interval=2, contact_nodes_per_interval=1))
+    assert p.contact_nodes.tolist() == [True, False, True, False, True]
+    node = lambda lab: int(lab.split("@")[1].split(":")[0])  # noqa: E731
+    contact = {node(lab) for lab in p.constraint_labels if lab.startswith("contact@")}
+    assert contact == {0, 2}  # the last node's contacts are implied by t = 0 and the symmetry
+    stance = [lab for lab in p.constraint_labels if lab.startswith("stance_height@")]
+    assert stance and {node(lab) for lab in stance} == {1, 3}
+    for lab in stance:  # exactly the points in contact there, each with z >= 0
+        k, name = node(lab), lab.split(":")[1]
+        assert name in p.modes[k].contacts
+        i = p.constraint_labels.index(lab)
+        assert p.c_lower[i] == 0.0 and p.c_upper[i] == np.inf
+    # their Jacobian rows against central differences
+    rows = np.array([p.constraint_labels.index(lab) for lab in stance])
+    rng = np.random.default_rng(5)
+    x = np.clip(p.initial_guess() + 0.02 * rng.standard_normal(p.n), p.x_lower, p.x_upper)
+    J = p.evaluate(x).constraints_jacobian[rows]
+    h = 1e-6
+    for j in rng.choice(p.n, 25, replace=False):
+        e = np.zeros(p.n)
+        e[j] = h
+        fd = (p.constraints(x + e)[rows] - p.constraints(x - e)[rows]) / (2 * h)
+        np.testing.assert_allclose(J[:, j], fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
 
 
 def test_bad_settings():
     with pytest.raises(ValueError, match="control_points"):
         WalkingSettings(control_points=3)
+    with pytest.raises(ValueError, match="contact_nodes_per_interval"):
+        WalkingSettings(nodes_per_interval=4, contact_nodes_per_interval=3)
     with pytest.raises(ValueError, match="backpack mass"):
         WalkingSettings(backpack_kg=-1.0)
     with pytest.raises(ValueError, match="x must be"):

@@ -249,8 +249,8 @@ class SubproblemSolver:
 
     @property
     def warm_started(self) -> bool:
-        """Whether the last normal QP solve was warm-started."""
-        return self._normal.warm
+        """Whether the last normal QP solve was warm-started (screened QPs are solved cold)."""
+        return self._last_screen is None and self._normal.warm
 
     def solve(self, H: np.ndarray, g: np.ndarray, c: np.ndarray, J: np.ndarray,
               x: np.ndarray, cold: bool = False, polish: bool = False, relax: bool = False) -> QPStep:
@@ -608,6 +608,10 @@ class _ElasticQP:
         self.up_pos = np.full(data.m, -1)
         self.up_pos[up] = nl + np.arange(nu)
         self.holder = _Holder(self.nvar, 0, nl + nu, settings)
+        self._settings = settings
+        #: screen out rows the step box cannot make active (:meth:`_solve_screened`)
+        self.screening = settings.qp_screening and nl + nu >= 64
+        self._screened: dict[int, _Holder] = {}
         # ProxQP may flag this always-feasible QP as infeasible: never stop on that.
         self.holder.qp.settings.eps_primal_inf = 1e-30
 
@@ -645,12 +649,58 @@ class _ElasticQP:
         self.ub[n:n + k] = 0.0
         self.ub[n:n + ns] = np.inf
         self.ub[n + k] = 1.0 if rest > 0 else 0.0
-        res = self.holder.run(self.H, self.g, None, None, C, self.l, self.u, self.lb, self.ub)
-        dvec = np.clip(np.array(res.x[:n]), lb, ub)
         nrow = C.shape[0]
-        zr = np.array(res.z[:nrow])
+        screened = self._solve_screened(lb, ub) if self.screening else None
+        if screened is None:
+            res = self.holder.run(self.H, self.g, None, None, C, self.l, self.u, self.lb, self.ub)
+            zr = np.array(res.z[:nrow])
+            z = np.array(res.z[nrow:nrow + n])
+        else:
+            res, zr, z = screened
+        dvec = np.clip(np.array(res.x[:n]), lb, ub)
         y = np.zeros(data.m)
         y[lo] += zr[:nl]
         y[up] += zr[nl:]
-        z = np.array(res.z[nrow:nrow + n])
         return res, dvec, y, z
+
+    def _solve_screened(self, lb, ub):
+        """The elastic QP on the rows the bounded step can make active, verified on all rows.
+
+        A row satisfied at ``d = 0`` with slack above ``sum_j |C_ij| max(|lb_j|, |ub_j|)``
+        cannot become active for any ``d`` in the step box (its slack and ``tau`` columns
+        are zero), so leaving it out changes nothing.  The solution is still checked against
+        every left-out row and, if one is violated (it cannot be, up to rounding), the rows are
+        added and the QP solved again.  Returns ``(res, z_rows, z_box)`` with the multipliers
+        mapped back to all rows, or None (the full QP is needed: unbounded box or too few
+        rows left out).
+        """
+        n, C, l, u = self.data.n, self.C, self.l, self.u
+        reach_d = np.maximum(np.abs(lb), np.abs(ub))
+        if not np.all(np.isfinite(reach_d)):
+            return None
+        slack = np.minimum(np.where(np.isfinite(u), u, np.inf), np.where(np.isfinite(l), -l, np.inf))
+        keep = slack <= np.abs(C[:, :n]) @ reach_d + 1e-12
+        nrow = C.shape[0]
+        tol = 1e-9
+        for _ in range(3):
+            rows = np.flatnonzero(keep)
+            size = _bucket(rows.size)
+            if size >= nrow:
+                return None
+            holder = self._screened.get(size)
+            if holder is None:
+                holder = self._screened[size] = _Holder(self.nvar, 0, size, self._settings)
+                holder.qp.settings.eps_primal_inf = 1e-30
+            Cs = np.zeros((size, self.nvar))
+            ls, us = np.full(size, -np.inf), np.full(size, np.inf)
+            Cs[:rows.size], ls[:rows.size], us[:rows.size] = C[rows], l[rows], u[rows]
+            res = holder.run(self.H, self.g, None, None, Cs, ls, us, self.lb, self.ub, cold=True)
+            x = np.clip(np.array(res.x), self.lb, self.ub)
+            lin = C @ x
+            bad = ~keep & ((lin < l - tol) | (lin > u + tol))
+            if not bad.any():
+                zr = np.zeros(nrow)
+                zr[rows] = res.z[:rows.size]
+                return res, zr, np.array(res.z[size:size + n])
+            keep |= bad
+        return None

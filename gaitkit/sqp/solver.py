@@ -165,6 +165,7 @@ class _SQP:
         self.iterates: list[dict] = []
         self.n_steps = 0
         self._relax_first = False
+        self._elastic_first = False
         self.qps.radius = settings.trust_radius_initial if settings.trust_region else math.inf
 
     # -- driver --------------------------------------------------------------------------
@@ -325,11 +326,19 @@ class _SQP:
         # Inconsistency through tolerated violations tends to persist from one iterate to
         # the next: try the relaxed QP first next time (saves two failed QP solves).
         self._relax_first = note == " r"
+        # In the feasibility phase the elastic QP is the natural step (with a constant
+        # objective it minimises the linearised l1 violation in the trust region); while
+        # the violation stays large after an elastic step, go to it directly instead of
+        # first failing the normal, cold and relaxed QPs again (measured on the walking
+        # problem at 13 nodes: those failures took a third of the phase).
+        self._elastic_first = self.feasibility and step.elastic
         return step, iters, note
 
     def _direction_tries(self, pt: Point, H: np.ndarray, v1: float) -> tuple[QPStep, int, str]:
         qps = self.qps
         iters = 0
+        if self._elastic_first and v1 > 10.0 * self.s.tol_feasibility:
+            return self._elastic_direction(pt, H, v1, iters)
         if self._relax_first:
             step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x, relax=True)
             iters += step.iterations
@@ -352,6 +361,10 @@ class _SQP:
             iters += step.iterations
             if qps.consistent(step):
                 return step, iters, " r"
+        return self._elastic_direction(pt, H, v1, iters)
+
+    def _elastic_direction(self, pt: Point, H: np.ndarray, v1: float, iters: int) -> tuple[QPStep, int, str]:
+        qps = self.qps
         gmax = float(np.max(np.abs(pt.g))) if pt.g.size else 0.0
         rho = self.rho = self.s.elastic_weight * max(1.0, gmax)
         step = qps.solve_elastic(H, pt.g, pt.c, pt.jac, pt.x, rho)

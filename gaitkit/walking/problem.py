@@ -83,6 +83,13 @@ class WalkingSettings:
         grid over-determines them at m = 6 and the problem becomes infeasible (measured: 13
         nodes left a violation of 0.27 m/s in heel velocity).  Use more control points with
         more nodes.
+    contact_nodes_per_interval : nodes per knot interval at which the contact equalities (29)
+        are written (a divisor of ``nodes_per_interval``; default: all nodes).  At the other
+        nodes a contacting point only may not penetrate (``stance_height`` rows, z >= 0),
+        while torques, ZMP, clearance, coupling and avoidance hold at every node.  This is
+        how the paper's problem size is reached at m = 6: ``nodes_per_interval=4,
+        contact_nodes_per_interval=2`` gives 13 nodes and 939 constraints (the paper: 1036)
+        with the contact rows of the default grid.
     preset : activity preset (``gait`` freezes as the paper does).
     height, mass : the subject (default the paper's 50th-percentile male).
     backpack_kg : backpack mass (0: none), applied as the paper's point load.
@@ -91,6 +98,7 @@ class WalkingSettings:
 
     control_points: int = 6
     nodes_per_interval: int = 2
+    contact_nodes_per_interval: int | None = None
     preset: str = "gait"
     height: float | None = None
     mass: float | None = None
@@ -102,6 +110,10 @@ class WalkingSettings:
             raise ValueError(f"control_points must be an integer >= 4, got {self.control_points!r}")
         if not isinstance(self.nodes_per_interval, int) or self.nodes_per_interval < 1:
             raise ValueError(f"nodes_per_interval must be a positive integer, got {self.nodes_per_interval!r}")
+        c = self.contact_nodes_per_interval
+        if c is not None and (not isinstance(c, int) or c < 1 or self.nodes_per_interval % c):
+            raise ValueError(f"contact_nodes_per_interval must be a positive integer dividing nodes_per_interval "
+                             f"({self.nodes_per_interval}), got {c!r}")
         if self.backpack_model not in ("point", "rigid"):
             raise ValueError(f"backpack_model must be 'point' or 'rigid', got {self.backpack_model!r}")
         if not math.isfinite(self.backpack_kg) or self.backpack_kg < 0:
@@ -196,6 +208,11 @@ class WalkingProblem:
         self.t_nodes = np.linspace(0.0, T, n_nodes)
         self.B0, self.B1, self.B2 = self.basis.matrices(self.t_nodes)
         self.modes = [self.gait.mode_at(t) for t in self.t_nodes]
+        stride = s.nodes_per_interval // (s.contact_nodes_per_interval or s.nodes_per_interval)
+        #: nodes where the contact equalities (29) are written; elsewhere contacting points only
+        #: may not penetrate (z >= 0)
+        self.contact_nodes = np.zeros(n_nodes, bool)
+        self.contact_nodes[::stride] = True
         w = np.full(n_nodes, T / (n_nodes - 1))
         w[[0, -1]] /= 2
         self.quad_weights = w  # trapezoid
@@ -347,7 +364,7 @@ class WalkingProblem:
             for name in FOOT_POINTS:
                 if name in mode.contacts and last:
                     continue  # implied by the contacts at t = 0 and the symmetry (33): see module doc
-                if name in mode.contacts:
+                if name in mode.contacts and self.contact_nodes[k]:
                     # the second contact point of a foot drops v_x: along the foot its velocity
                     # equals the first point's (rigid rear foot; the ball is the MTP centre)
                     rows = [0, 1, 2, 3] if name == mode.contacts[0] or name[-1] != mode.contacts[0][-1] else [0, 2, 3]
@@ -363,7 +380,8 @@ class WalkingProblem:
                     jacs.append(self._node_jacobian(k, dpos[name][2:3], zeros, zeros))
                     lows.append(np.zeros(1))
                     ups.append(np.full(1, np.inf))
-                    labs.append(f"clearance@{k}:{name}")
+                    kind = "stance_height" if name in mode.contacts else "clearance"
+                    labs.append(f"{kind}@{k}:{name}")
             blocks.append(Block("ground", np.concatenate(vals), np.vstack(jacs), np.concatenate(lows),
                                 np.concatenate(ups), labs))
             # arm-leg coupling (31) and self-avoidance (32)
