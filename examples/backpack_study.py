@@ -3,6 +3,12 @@
 Solves the four cases (progress shown per case), writes one result directory each and the
 comparison figures of Figs 18-21 (stick diagrams, joint angles, GRF, torques, spine bending
 against the load).  ``build_problem(load)`` builds one case's NLP.
+
+By default the loads are solved by continuation: each case starts (feasibility phase, then
+effort) from the previous case's solution, so that the cases stay on one branch of local minima
+and their differences are those of the load.  ``--independent`` solves every case from the
+paper's q = 0 start instead; the walking problem has many local minima (the trunk's posture is
+cheap in normalised torque), so independent solves can differ by more than the load explains.
 """
 
 from __future__ import annotations
@@ -37,13 +43,25 @@ def main(argv=None) -> None:
     ap.add_argument("--out", default="results/backpack")
     ap.add_argument("--force", action="store_true")
     ap.add_argument("--loads", nargs="+", default=list(LOADS))
+    ap.add_argument("--independent", action="store_true",
+                    help="solve every load from q = 0 instead of from the previous load's solution")
     args = ap.parse_args(argv)
     out = Path(args.out)
     dirs = []
     started = time.perf_counter()
-    for i, load in enumerate(args.loads):
+    try:
+        masses = [parse_mass(load) for load in args.loads]  # all validated before any solve
+    except ValueError as err:
+        ap.error(str(err))
+    existing = [str(out / load) for load in args.loads if (out / load / "result.json").exists()]
+    if existing and not args.force:
+        ap.error(f"{', '.join(existing)} already hold results; pass --force to overwrite them")
+    start = None
+    for i, (load, kg) in enumerate(zip(args.loads, masses)):
         _progress(i, len(args.loads), f"solving {load}", started)
-        result = predict_walking(GaitParameters(), WalkingSettings(backpack_kg=parse_mass(load)), verbose=False)
+        result = predict_walking(GaitParameters(), WalkingSettings(backpack_kg=kg), x0=start, verbose=False)
+        if not args.independent and result.success:
+            start = result.arrays["x"]
         d = save_result(result, out / load, force=args.force)
         dirs.append(d)
         _progress(i + 1, len(args.loads), f"{load}: {'ok' if result.success else 'NOT CONVERGED'}", started)

@@ -15,7 +15,10 @@ and t = T, by default 2 per knot interval (denser than the knots, Section 6):
 - torque limits (28): the real torques of the 49 body DOFs in [-|tau|max, |tau|max] (rows
   divided by |tau|max, so a row's unit is the DOF's strength);
 - ground contact (29): each contacting point of the node's mode (Table II) at height 0 with zero
-  velocity (4 equalities); every other foot point at height >= 0;
+  velocity (4 equalities); every other foot point at height >= 0.  With
+  ``contact_nodes_per_interval`` the equalities are written on a coarser subgrid only and a
+  contacting point at the other nodes may not penetrate (height >= 0): the paper's size without
+  over-determining the stance foot (see :class:`WalkingSettings`);
 - dynamic balance (30): the ZMP inside the mode's support polygon (one row per edge);
 - arm-leg coupling (31): (eta_1 . n)(eta_2 . n) >= 0 for left arm / right leg and right arm /
   left leg, n the walking direction, eta shoulder->wrist and hip->ankle; the two pairs together
