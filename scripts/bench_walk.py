@@ -91,6 +91,7 @@ def main() -> None:
     counts = problem.counts()
     print(f"problem: {counts['variables_full']} variables ({counts['variables_free']} free), "
           f"{counts['constraints']} constraints ({counts['equalities']} equalities), {counts['nodes']} nodes")
+    print("both phases from q = 0:")
     runs = []
     for k in range(args.repeats):
         t = time.perf_counter()
@@ -98,7 +99,6 @@ def main() -> None:
                               verbose=False)
         runs.append((res, time.perf_counter() - t))
         print(_row(f"sqp#{k}", res.summary, runs[-1][1]), flush=True)
-    print("both phases from q = 0:")
     t_sqp = _repeated("sqp", runs)
     # the conditioning of the contact rows (the reason for the composite step; see README)
     feas = solve(problem, problem.initial_guess(), SQPSettings(), phase="feasibility")

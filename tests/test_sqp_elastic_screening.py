@@ -7,12 +7,14 @@ their steps, multipliers and linearised violations compared.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from gaitkit.sqp import FunctionProblem, SQPSettings
 from gaitkit.sqp.problem import ProblemData
-from gaitkit.sqp.qp import SubproblemSolver
+from gaitkit.sqp.qp import SubproblemSolver, _ElasticQP
 
 N, N_EQ, N_IN = 20, 4, 140
 
@@ -36,22 +38,32 @@ def _setup(seed: int):
     return data, H, g, c, J
 
 
+@pytest.mark.parametrize("mode", ["l1", "capped", "uniform"])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_screened_elastic_step_equals_the_full_one(seed):
+def test_screened_elastic_step_equals_the_full_one(seed, mode, monkeypatch):
     data, H, g, c, J = _setup(seed)
     x = np.zeros(N)
+    used = []
+    original = _ElasticQP._solve_screened
+
+    def spy(self, lb, ub):
+        out = original(self, lb, ub)
+        used.append(out is not None)
+        return out
+
+    monkeypatch.setattr(_ElasticQP, "_solve_screened", spy)
     steps = {}
     for screening in (True, False):
         qps = SubproblemSolver(data, SQPSettings(qp_screening=screening, qp_eps_abs=1e-10))
         qps.radius = 0.02
-        steps[screening] = qps.solve_elastic(H, g, c, J, x, rho=10.0)
-        elastic = next(iter(qps._elastic.values()))
-        # the screened path really ran on fewer rows (and only when asked)
-        assert bool(elastic._screened) == screening
+        steps[screening] = qps.solve_elastic(H, g, c, J, x, rho=10.0, mode=mode)
+    assert used == [True]  # the screened QP gave the first step; the second never screened
     a, b = steps[True], steps[False]
     assert a.status == b.status == "solved"
+    assert a.iterations > 0
     np.testing.assert_allclose(a.d, b.d, atol=1e-6)
     np.testing.assert_allclose(a.y, b.y, atol=1e-5 * max(1.0, np.abs(b.y).max()))
+    np.testing.assert_allclose(a.z, b.z, atol=1e-5 * max(1.0, np.abs(b.z).max()))
     assert abs(a.lin_l1 - b.lin_l1) <= 1e-6 * max(1.0, b.lin_l1)
 
 
@@ -71,7 +83,59 @@ def test_screened_normal_solves_do_not_count_as_warm_started():
     c[:N_EQ] = 0.0
     qps = SubproblemSolver(data, SQPSettings())
     qps.radius = 0.01
-    for _ in range(2):
-        qps.solve(H, g, c, J, np.zeros(N))
-        assert qps._last_screen is not None  # the screened path solved it (cold)
-        assert not qps.warm_started
+    for _ in range(2):  # polished solves skip the screening: the full QP, warm the second time
+        qps.solve(H, g, c, J, np.zeros(N), polish=True)
+    assert qps.warm_started
+    qps.solve(H, g, c, J, np.zeros(N))
+    assert qps._last_screen is not None  # the screened path solved it (cold)
+    assert not qps.warm_started
+
+
+class _StubQPs:
+    """Records which QPs the direction logic asks for; the normal QP is always inconsistent."""
+
+    elastic_mode = "capped"
+    feasibility_tolerance = 1e-4
+    warm_started = False
+
+    def __init__(self, elastic_lin_max):
+        self.calls, self.elastic_lin_max = [], elastic_lin_max
+
+    def solve(self, *args, **kwargs):
+        self.calls.append("relaxed" if kwargs.get("relax") else "normal")
+        return SimpleNamespace(iterations=1, elastic=False)
+
+    def consistent(self, step):
+        return False
+
+    def solve_elastic(self, *args, **kwargs):
+        self.calls.append("elastic")
+        return SimpleNamespace(iterations=1, elastic=True, finite=True, lin_l1=0.0,
+                               lin_max=self.elastic_lin_max.pop(0))
+
+
+@pytest.mark.parametrize("phase", ["feasibility", "optimize"])
+def test_elastic_first_only_in_the_feasibility_phase_while_the_linearisation_stays_inconsistent(phase):
+    from gaitkit.sqp.solver import _SQP
+
+    p = FunctionProblem(2, objective=lambda x: 0.0, objective_gradient=lambda x: np.zeros(2),
+                        constraints=lambda x: np.zeros(1), constraints_jacobian=lambda x: np.ones((1, 2)),
+                        c_lower=[0.0], c_upper=[0.0])
+    sqp = _SQP(p, ProblemData.from_problem(p), SQPSettings(), phase, None)
+    # the first elastic step leaves linearised violation, the second meets every row
+    sqp.qps = stub = _StubQPs([1e-2, 0.0, 0.0])
+    pt = SimpleNamespace(g=np.zeros(2), c=np.zeros(1), jac=np.ones((1, 2)), x=np.zeros(2))
+    large = 1.0  # l1 violation far above 10 x tol_feasibility
+    for _ in range(3):
+        sqp._direction(pt, np.eye(2), large)
+    if phase == "feasibility":
+        # normal + relaxed + elastic; then straight to elastic; then (consistent) the normal QPs again
+        assert stub.calls == ["normal", "relaxed", "elastic", "elastic", "normal", "relaxed", "elastic"]
+    else:
+        assert stub.calls == ["normal", "relaxed", "elastic"] * 3
+    # a small violation never skips the normal QP
+    sqp.qps = stub = _StubQPs([1e-2, 1e-2])
+    sqp._elastic_first = False
+    sqp._direction(pt, np.eye(2), large)
+    sqp._direction(pt, np.eye(2), 1e-3)
+    assert stub.calls == ["normal", "relaxed", "elastic"] * 2

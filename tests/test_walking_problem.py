@@ -137,6 +137,13 @@ def test_contact_grid_writes_equalities_at_its_nodes_and_non_penetration_between
         assert name in p.modes[k].contacts
         i = p.constraint_labels.index(lab)
         assert p.c_lower[i] == 0.0 and p.c_upper[i] == np.inf
+    # a grid on which a contact falls between contact nodes is refused
+    p.contact_nodes[:] = False
+    p.contact_nodes[[0, -1]] = True
+    with pytest.raises(ValueError, match="ball_l touches the ground only between contact nodes"):
+        p._check_contact_grid()
+    p.contact_nodes[:] = [True, False, True, False, True]
+    p._check_contact_grid()
     # their Jacobian rows against central differences
     rows = np.array([p.constraint_labels.index(lab) for lab in stance])
     rng = np.random.default_rng(5)

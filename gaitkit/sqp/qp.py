@@ -563,7 +563,7 @@ class SubproblemSolver:
                 qp = self._elastic[key] = _ElasticQP(self.data, self._lower_rows,
                                                      self._upper_rows, capacity, self.settings)
             res, dvec, y, z = qp.solve(H, g, c, J, x, rho, slack_rows, self.step_box(x))
-            return self._step(res, dvec, y, z, c, J, elastic=True)
+            return replace(self._step(res, dvec, y, z, c, J, elastic=True), iterations=qp.last_iterations)
         finally:
             self.time += time.perf_counter() - t0
 
@@ -655,6 +655,7 @@ class _ElasticQP:
             res = self.holder.run(self.H, self.g, None, None, C, self.l, self.u, self.lb, self.ub)
             zr = np.array(res.z[:nrow])
             z = np.array(res.z[nrow:nrow + n])
+            self.last_iterations = int(res.info.iter)
         else:
             res, zr, z = screened
         dvec = np.clip(np.array(res.x[:n]), lb, ub)
@@ -682,6 +683,7 @@ class _ElasticQP:
         keep = slack <= np.abs(C[:, :n]) @ reach_d + 1e-12
         nrow = C.shape[0]
         tol = 1e-9
+        self.last_iterations = 0
         for _ in range(3):
             rows = np.flatnonzero(keep)
             size = _bucket(rows.size)
@@ -695,6 +697,7 @@ class _ElasticQP:
             ls, us = np.full(size, -np.inf), np.full(size, np.inf)
             Cs[:rows.size], ls[:rows.size], us[:rows.size] = C[rows], l[rows], u[rows]
             res = holder.run(self.H, self.g, None, None, Cs, ls, us, self.lb, self.ub, cold=True)
+            self.last_iterations += int(res.info.iter)
             x = np.clip(np.array(res.x), self.lb, self.ub)
             lin = C @ x
             bad = ~keep & ((lin < l - tol) | (lin > u + tol))

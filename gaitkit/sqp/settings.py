@@ -144,10 +144,14 @@ class SQPSettings:
         Gauss-Newton objective under strongly nonlinear constraints), where a
         line search alone would cut every step to a few percent.
     qp_screening : bool, default True
-        Solve the normal QP on the inequality rows that the step can make
-        active and verify the left-out rows on its solution (added back and
-        re-solved when violated), see ``SubproblemSolver._solve_screened``.
-        Only with at least 64 inequality rows.
+        Solve the normal and the elastic QP on the inequality rows that the step
+        can make active and verify the left-out rows on the solution (added back
+        and re-solved when violated), see ``SubproblemSolver._solve_screened`` and
+        ``_ElasticQP._solve_screened``.  With a finite step box the left-out rows
+        provably cannot become active; without a trust region the normal QP's
+        screen is a guess from the previous step (the verification catches a miss).
+        Only with at least 64 inequality rows (normal QP) or 64 one-sided rows,
+        equalities included (elastic QP).  Screened QPs are solved cold.
     normal_step : bool, default True
         Replace the right-hand sides of the normal QP by what a regularised
         least-squares normal step inside the step box achieves (Byrd & Omojokun's

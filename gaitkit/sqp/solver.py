@@ -331,13 +331,16 @@ class _SQP:
         # the violation stays large after an elastic step, go to it directly instead of
         # first failing the normal, cold and relaxed QPs again (measured on the walking
         # problem at 13 nodes: those failures took a third of the phase).
-        self._elastic_first = self.feasibility and step.elastic
+        # Off again as soon as the elastic step meets all linearised rows (the normal QP
+        # would have been consistent too).
+        self._elastic_first = (self.feasibility and step.elastic
+                               and step.lin_max > self.qps.feasibility_tolerance)
         return step, iters, note
 
     def _direction_tries(self, pt: Point, H: np.ndarray, v1: float) -> tuple[QPStep, int, str]:
         qps = self.qps
         iters = 0
-        if self._elastic_first and v1 > 10.0 * self.s.tol_feasibility:
+        if self._elastic_first and v1 > 10.0 * self.s.tol_feasibility:  # v1: l1 violation
             return self._elastic_direction(pt, H, v1, iters)
         if self._relax_first:
             step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x, relax=True)

@@ -92,7 +92,10 @@ class WalkingSettings:
         while torques, ZMP, clearance, coupling and avoidance hold at every node.  This is
         how the paper's problem size is reached at m = 6: ``nodes_per_interval=4,
         contact_nodes_per_interval=2`` gives 13 nodes and 939 constraints (the paper: 1036)
-        with the contact rows of the default grid.
+        with the contact rows of the default grid.  Between contact nodes a contacting point
+        may lift or slide a little (only z >= 0 is imposed there; the spline's smoothness
+        bounds how much) while it still carries ground force and spans the support polygon.
+        A grid on which some contact falls entirely between contact nodes is refused.
     preset : activity preset (``gait`` freezes as the paper does).
     height, mass : the subject (default the paper's 50th-percentile male).
     backpack_kg : backpack mass (0: none), applied as the paper's point load.
@@ -216,6 +219,7 @@ class WalkingProblem:
         #: may not penetrate (z >= 0)
         self.contact_nodes = np.zeros(n_nodes, bool)
         self.contact_nodes[::stride] = True
+        self._check_contact_grid()
         w = np.full(n_nodes, T / (n_nodes - 1))
         w[[0, -1]] /= 2
         self.quad_weights = w  # trapezoid
@@ -240,6 +244,26 @@ class WalkingProblem:
         #: at a trial point without a ZMP, return NaN (solvers backtrack) instead of raising
         self.nan_on_free_fall = True
         self._ensure_layout()  # fixes the constraint rows (c_lower, c_upper, labels)
+
+    def _check_contact_grid(self) -> None:
+        """Every stretch of nodes where a foot point touches the ground must hold a contact
+        node (or end at t = T, whose contacts follow from t = 0 and the symmetry)."""
+        last = len(self.t_nodes) - 1
+        for name in FOOT_POINTS:
+            touching = [name in mode.contacts for mode in self.modes]
+            k = 0
+            while k <= last:
+                if not touching[k]:
+                    k += 1
+                    continue
+                j = k
+                while j < last and touching[j + 1]:
+                    j += 1
+                if not self.contact_nodes[k:j + 1].any() and j != last:
+                    raise ValueError(
+                        f"contact grid too coarse: {name} touches the ground only between contact nodes "
+                        f"(t = {self.t_nodes[k]:.3f}..{self.t_nodes[j]:.3f} s); raise contact_nodes_per_interval")
+                k = j + 1
 
     # ------------------------------------------------------------------ variables
     def full_x(self, x: np.ndarray) -> np.ndarray:
