@@ -115,22 +115,21 @@ class _StubQPs:
 
 
 @pytest.mark.parametrize("phase", ["feasibility", "optimize"])
-def test_elastic_first_only_in_the_feasibility_phase_while_the_linearisation_stays_inconsistent(phase):
+def test_elastic_first_only_in_the_feasibility_phase_while_the_violation_is_large(phase):
     from gaitkit.sqp.solver import _SQP
 
     p = FunctionProblem(2, objective=lambda x: 0.0, objective_gradient=lambda x: np.zeros(2),
                         constraints=lambda x: np.zeros(1), constraints_jacobian=lambda x: np.ones((1, 2)),
                         c_lower=[0.0], c_upper=[0.0])
     sqp = _SQP(p, ProblemData.from_problem(p), SQPSettings(), phase, None)
-    # the first elastic step leaves linearised violation, the second meets every row
     sqp.qps = stub = _StubQPs([1e-2, 0.0, 0.0])
     pt = SimpleNamespace(g=np.zeros(2), c=np.zeros(1), jac=np.ones((1, 2)), x=np.zeros(2))
     large = 1.0  # l1 violation far above 10 x tol_feasibility
     for _ in range(3):
         sqp._direction(pt, np.eye(2), large)
     if phase == "feasibility":
-        # normal + relaxed + elastic; then straight to elastic; then (consistent) the normal QPs again
-        assert stub.calls == ["normal", "relaxed", "elastic", "elastic", "normal", "relaxed", "elastic"]
+        # normal + relaxed + elastic once, then straight to the elastic QP
+        assert stub.calls == ["normal", "relaxed", "elastic", "elastic", "elastic"]
     else:
         assert stub.calls == ["normal", "relaxed", "elastic"] * 3
     # a small violation never skips the normal QP

@@ -141,3 +141,18 @@ def test_full_solve_converges():
     res = predict_walking(GaitParameters(), SMALL, sqp_settings=SQPSettings(max_iterations=400), verbose=False)
     assert res.success, res.summary["message"]
     check_step(res, WalkingProblem(GaitParameters(), SMALL))
+
+
+def test_contact_drift_is_zero_at_the_contact_nodes_and_reported_between(solved, problem):
+    from gaitkit.walking.output import contact_drift
+
+    x = solved["x"]
+    at_nodes = contact_drift(problem, x, problem.t_nodes[problem.contact_nodes][:-1])
+    assert at_nodes["max_height_m"] <= TOL * 1.0001
+    assert at_nodes["max_speed_m_s"] <= 3 * TOL  # z, vy, vz of each point and vx of the first (29)
+    between = solved.summary["contact_drift"]
+    assert between == contact_drift(problem, x)
+    assert between["max_height_m"] >= at_nodes["max_height_m"]
+    assert between["max_speed_m_s"] >= at_nodes["max_speed_m_s"]
+    name, t = between["speed_at"]
+    assert name in problem.gait.mode_at(t).contacts

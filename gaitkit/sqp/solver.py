@@ -330,11 +330,10 @@ class _SQP:
         # objective it minimises the linearised l1 violation in the trust region); while
         # the violation stays large after an elastic step, go to it directly instead of
         # first failing the normal, cold and relaxed QPs again (measured on the walking
-        # problem at 13 nodes: those failures took a third of the phase).
-        # Off again as soon as the elastic step meets all linearised rows (the normal QP
-        # would have been consistent too).
-        self._elastic_first = (self.feasibility and step.elastic
-                               and step.lin_max > self.qps.feasibility_tolerance)
+        # problem at 13 nodes: those failures took a third of the phase).  Ending it as soon
+        # as an elastic step meets all linearised rows was tried and measured worse (normal
+        # walking from six perturbed starts: median 31 s instead of 15 s, one poor minimum).
+        self._elastic_first = self.feasibility and step.elastic
         return step, iters, note
 
     def _direction_tries(self, pt: Point, H: np.ndarray, v1: float) -> tuple[QPStep, int, str]:

@@ -52,3 +52,32 @@ def sample_trajectory(problem: WalkingProblem, x: np.ndarray, n_samples: int = 1
         "t": t, "q": q, "v": v, "a": a, "tau": tau, "grf_left": grf["l"], "grf_right": grf["r"], "zmp": zmp,
         "coordinates": c, "control_points": P, "dof_names": np.array(DOF_NAMES), "v_names": np.array(v_names(model)),
     }
+
+
+def contact_drift(problem: WalkingProblem, x: np.ndarray, t: np.ndarray | None = None) -> dict:
+    """How far the contacting foot points leave the ground (29) between the nodes.
+
+    The contact equalities hold at the contact nodes only; between them the spline can let a
+    contacting point lift or slide.  Returns the largest height ``|z|`` and speed ``|v|`` of
+    the points in contact (by the gait's contact modes) on the times ``t`` (default 201 uniform
+    samples over the step), with the point and time of each maximum.
+    """
+    model, data = problem.model, problem.kin_data
+    if t is None:
+        t = np.linspace(0.0, problem.gait_params.duration, 201)
+    B0, B1, _ = problem.basis.matrices(np.asarray(t, float))
+    P = problem.control_points(x)
+    q, v, _ = problem.cmap.to_pinocchio(B0 @ P, B1 @ P, np.zeros_like(B0 @ P))
+    worst = {"max_height_m": 0.0, "height_at": None, "max_speed_m_s": 0.0, "speed_at": None}
+    for k, tk in enumerate(t):
+        pin.forwardKinematics(model, data, q[k], v[k])
+        pin.updateFramePlacements(model, data)
+        for name in problem.gait.mode_at(tk).contacts:
+            fid = problem.frames[name]
+            z = abs(float(data.oMf[fid].translation[2]))
+            speed = float(np.linalg.norm(pin.getFrameVelocity(model, data, fid, pin.LOCAL_WORLD_ALIGNED).linear))
+            if z > worst["max_height_m"]:
+                worst.update(max_height_m=z, height_at=[name, float(tk)])
+            if speed > worst["max_speed_m_s"]:
+                worst.update(max_speed_m_s=speed, speed_at=[name, float(tk)])
+    return worst

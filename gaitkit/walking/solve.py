@@ -21,7 +21,7 @@ import numpy as np
 from ..gait import GaitParameters
 from ..results import FORMAT_VERSION, WalkResult, file_sha256
 from ..urdf import PROJECT_ROOT, default_urdf_path, skeleton_to_urdf
-from .output import sample_trajectory
+from .output import contact_drift, sample_trajectory
 from .problem import WalkingProblem, WalkingSettings
 
 log = logging.getLogger("gaitkit.walking")
@@ -150,6 +150,7 @@ def predict_walking(gait: GaitParameters | None = None, settings: WalkingSetting
         "n_active_constraints": _count_active(problem, x),
         "most_violated": problem.most_violated(x, 10),
         "problem": problem.counts(),
+        "contact_drift": contact_drift(problem, x),
     }
     arrays = sample_trajectory(problem, x, n_samples)
     arrays["x"] = x
