@@ -432,11 +432,7 @@ class SubproblemSolver:
             holder = self._screened.get(size)
             if holder is None:
                 holder = self._screened[size] = _Holder(self.data.n, self.data.eq.size, size, self.settings)
-            Cs = np.zeros((size, C.shape[1]))
-            ls = np.full(size, -np.inf)
-            us = np.full(size, np.inf)
-            Cs[:rows.size], ls[:rows.size], us[:rows.size] = C[rows], l[rows], u[rows]
-            res = holder.run(H, g, A, b, Cs, ls, us, lb, ub, cold=True)
+            res = holder.run(H, g, A, b, *_padded(C, l, u, rows, size), lb, ub, cold=True)
             total_iters += int(res.info.iter)
             dvec = np.clip(np.array(res.x[: self.data.n]), lb, ub)
             lin = C @ dvec
@@ -576,6 +572,15 @@ def step_box(data: ProblemData, x: np.ndarray, radius: float) -> tuple[np.ndarra
     return lb, ub
 
 
+def _padded(C: np.ndarray, l: np.ndarray, u: np.ndarray, rows: np.ndarray, size: int):
+    """Rows ``rows`` of ``(C, l, u)`` padded to ``size`` rows with free ones (zero, -inf..inf),
+    so that one ProxQP model of that size serves every row set of up to ``size`` rows."""
+    Cs = np.zeros((size, C.shape[1]))
+    ls, us = np.full(size, -np.inf), np.full(size, np.inf)
+    Cs[:rows.size], ls[:rows.size], us[:rows.size] = C[rows], l[rows], u[rows]
+    return Cs, ls, us
+
+
 def _bucket(k: int) -> int:
     """Smallest power of two >= max(k, 16)."""
     return 1 << max(4, int(k - 1).bit_length())
@@ -693,10 +698,8 @@ class _ElasticQP:
             if holder is None:
                 holder = self._screened[size] = _Holder(self.nvar, 0, size, self._settings)
                 holder.qp.settings.eps_primal_inf = 1e-30
-            Cs = np.zeros((size, self.nvar))
-            ls, us = np.full(size, -np.inf), np.full(size, np.inf)
-            Cs[:rows.size], ls[:rows.size], us[:rows.size] = C[rows], l[rows], u[rows]
-            res = holder.run(self.H, self.g, None, None, Cs, ls, us, self.lb, self.ub, cold=True)
+            res = holder.run(self.H, self.g, None, None, *_padded(C, l, u, rows, size), self.lb, self.ub,
+                             cold=True)
             self.last_iterations += int(res.info.iter)
             x = np.clip(np.array(res.x), self.lb, self.ub)
             lin = C @ x
