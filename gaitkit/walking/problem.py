@@ -93,8 +93,10 @@ class WalkingSettings:
         how the paper's problem size is reached at m = 6: ``nodes_per_interval=4,
         contact_nodes_per_interval=2`` gives 13 nodes and 939 constraints (the paper: 1036)
         with the contact rows of the default grid.  Between contact nodes a contacting point
-        may lift or slide a little (only z >= 0 is imposed there; the spline's smoothness
-        bounds how much) while it still carries ground force and spans the support polygon.
+        may lift or slide (only z >= 0 is imposed there) while it still carries ground force
+        and spans the support polygon; measured on normal walking: up to 3.5 mm and 0.30 m/s,
+        as between the default grid's nodes (2.7 mm, 0.36 m/s); ``result.json`` reports it
+        (``contact_drift``).
         A grid on which some contact falls entirely between contact nodes is refused.
     preset : activity preset (``gait`` freezes as the paper does).
     height, mass : the subject (default the paper's 50th-percentile male).
