@@ -109,7 +109,8 @@ def _cmd_walk(args: argparse.Namespace) -> int:
         from .sqp import SQPSettings
 
         sqp_settings = SQPSettings(verbose=not args.quiet, max_iterations=args.max_iterations)
-    result = predict_walking(gait, settings, solver=args.solver, sqp_settings=sqp_settings, verbose=not args.quiet)
+    result = predict_walking(gait, settings, solver=args.solver, sqp_settings=sqp_settings, verbose=not args.quiet,
+                             starts=args.starts)
     save_result(result, out, force=args.force)
     s = result.summary
     print(f"{'converged' if s['success'] else 'NOT CONVERGED'}: {s['message']} | objective {s['objective']:.6g}, "
@@ -223,6 +224,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--contact-nodes-per-interval", type=int, default=None,
                    help="nodes per knot interval with the contact equalities, a divisor of "
                         "--nodes-per-interval (default: all; 4 and 2 give the paper's size)")
+    w.add_argument("--starts", type=int, default=1,
+                   help="independent solves from perturbed starts; the converged one with the lowest "
+                        "effort is kept (default %(default)s)")
     w.add_argument("--max-iterations", type=int, default=None,
                    help="SQP iterations per run before a restart from the best iterate (default 50; up to 6 restarts)")
     w.add_argument("--backpack", default=None, help="backpack load, e.g. 20lb or 9kg (default none)")

@@ -61,6 +61,7 @@ def result_dir(tmp_path_factory):
 @pytest.mark.parametrize("argv, needle", [
     (["walk", "--control-points", "2", "--out", "{tmp}/w"], "control_points must be an integer >= 4"),
     (["walk", "--nodes-per-interval", "0", "--out", "{tmp}/w"], "nodes_per_interval"),
+    (["walk", "--starts", "0", "--out", "{tmp}/w"], "starts must be a positive integer"),
     (["walk", "--nodes-per-interval", "4", "--contact-nodes-per-interval", "3", "--out", "{tmp}/w"],
      "contact_nodes_per_interval"),
     (["walk", "--alpha", "nan", "--out", "{tmp}/w"], "alpha must lie in (0, 1)"),

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
 import time
 from dataclasses import asdict
 
@@ -74,7 +75,7 @@ def _count_active(problem: WalkingProblem, x, tol: float = 1e-3) -> int:
 def predict_walking(gait: GaitParameters | None = None, settings: WalkingSettings | None = None, *,
                     solver: str = "sqp", x0: np.ndarray | None = None, feasibility_first: bool = True,
                     sqp_settings=None, verbose: bool = True, callback=None, n_samples: int = 101,
-                    restarts: int = 6) -> WalkResult:
+                    restarts: int = 6, starts: int = 1, start_spread: float = 0.01) -> WalkResult:
     """Solve the one-step walking problem and return the result in memory.
 
     Parameters
@@ -87,9 +88,20 @@ def predict_walking(gait: GaitParameters | None = None, settings: WalkingSetting
         quasi-Newton matrix and trust region) when it stops on the iteration limit or a
         line-search failure.  Measured on normal walking: a run stalled at 200 iterations with
         KKT residual 6e-3 converged in 8 iterations (1.5 s) after a restart.
+    starts : independent solves (multi-start); the first from ``x0``, the others from ``x0``
+        plus ``start_spread`` N(0, 1) on every free variable (radians or metres; seed 1, 2, ...)
+        kept inside the bounds.  The converged solve with the lowest objective is returned
+        (none converged: the least violated), with every start's figures in
+        ``summary["starts"]``.  The problem has many local minima, so this trades time for a
+        better one.  An interrupt stops the starts and keeps the best of those done, marked
+        as interrupted.
     """
     if solver not in SOLVERS:
         raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
+    if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
+        raise ValueError(f"starts must be a positive integer, got {starts!r}")
+    if not (isinstance(start_spread, (int, float)) and math.isfinite(start_spread) and start_spread >= 0):
+        raise ValueError(f"start_spread must be a non-negative number, got {start_spread!r}")
     t_start = time.perf_counter()
     problem = WalkingProblem(gait, settings)
     if x0 is None:
@@ -98,6 +110,58 @@ def predict_walking(gait: GaitParameters | None = None, settings: WalkingSetting
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (problem.n,):
             raise ValueError(f"x0 must have shape ({problem.n},), got {x0.shape}")
+    once = dict(solver=solver, feasibility_first=feasibility_first, sqp_settings=sqp_settings, verbose=verbose,
+                callback=callback, n_samples=n_samples, restarts=restarts)
+    if starts == 1:
+        return _predict_once(problem, x0, t_start, **once)
+    results, stopped = [], None
+    for k in range(starts):
+        xk = x0 if k == 0 else np.clip(x0 + start_spread * np.random.default_rng(k).standard_normal(x0.size),
+                                       problem.x_lower, problem.x_upper)
+        try:
+            if verbose:
+                print(f"==== start {k + 1}/{starts}", flush=True)
+            res = _predict_once(problem, xk, time.perf_counter(), **once)
+        except KeyboardInterrupt:
+            if not results:
+                raise
+            stopped = "interrupted"
+            break
+        results.append(res)
+        s = res.summary
+        if verbose:
+            print(f"start {k + 1}/{starts}: {'converged' if s['success'] else 'NOT CONVERGED'}, objective "
+                  f"{s['objective']:.6g}, max violation {s['max_violation']:.2e}, {s['wall_time_s']:.1f} s", flush=True)
+        if s["status"] in ("interrupted", "callback"):
+            stopped = s["status"]
+            break
+    return _best_start(results, starts, time.perf_counter() - t_start, stopped)
+
+
+def _best_start(results: list[WalkResult], starts: int, wall: float, stopped: str | None = None) -> WalkResult:
+    """The converged result with the lowest objective (else the least violated), its summary
+    extended by every start's figures."""
+    def rank(k):
+        s = results[k].summary
+        return (not s["success"], 0.0 if s["success"] else s["max_violation"], s["objective"])
+
+    chosen = min(range(len(results)), key=rank)
+    best = results[chosen]
+    summary = dict(best.summary, chosen_start=chosen, wall_time_s=wall, starts=[
+        {"start": k, "success": r.summary["success"], "status": r.summary["status"],
+         "objective": r.summary["objective"], "max_violation": r.summary["max_violation"],
+         "iterations": r.summary["iterations"], "wall_time_s": r.summary["wall_time_s"]}
+        for k, r in enumerate(results)])
+    if stopped:
+        summary.update(status=stopped, success=False, best_iterate=True,
+                       message=f"stopped after {len(results)} of {starts} starts; the best of them is kept "
+                               f"(start {chosen})")
+    return WalkResult(summary=summary, arrays=best.arrays)
+
+
+def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, solver, feasibility_first,
+                  sqp_settings, verbose, callback, n_samples, restarts) -> WalkResult:
+    """One solve (feasibility phase, effort phase, restarts) from ``x0``."""
     phases = []
     interrupted = False
     x = x0
