@@ -433,8 +433,10 @@ def test_matches_slsqp_on_random_convex_problem():
             con("ineq", lambda x: h - G @ x, lambda x: -G)]
     bounds = [(-1.0, 1.0)] * n
     x0 = np.zeros(n)
+    # ftol 1e-12: at 1e-14 SciPy's SLSQP itself fails here ("positive directional
+    # derivative") with single-threaded BLAS (OMP_NUM_THREADS=1), the last bits decide
     ref = scipy.optimize.minimize(fun, x0, jac=jac, bounds=bounds, constraints=cons,
-                                  method="SLSQP", options=dict(ftol=1e-14, maxiter=500))
+                                  method="SLSQP", options=dict(ftol=1e-12, maxiter=500))
     assert ref.success
     res = minimize(fun, x0, jac=jac, bounds=bounds, constraints=cons, options=TIGHT)
     assert res.success

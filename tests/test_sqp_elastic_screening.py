@@ -97,9 +97,13 @@ class _StubQPs:
     elastic_mode = "capped"
     feasibility_tolerance = 1e-4
     warm_started = False
+    normal_step = False
 
-    def __init__(self, elastic_lin_max):
-        self.calls, self.elastic_lin_max = [], elastic_lin_max
+    def __init__(self, elastic_lin_max, relaxes=True):
+        self.calls, self.elastic_lin_max, self._relaxes = [], elastic_lin_max, relaxes
+
+    def relaxes(self, c):
+        return self._relaxes
 
     def solve(self, *args, **kwargs):
         self.calls.append("relaxed" if kwargs.get("relax") else "normal")
@@ -121,7 +125,9 @@ def test_elastic_first_only_in_the_feasibility_phase_while_the_violation_is_larg
     p = FunctionProblem(2, objective=lambda x: 0.0, objective_gradient=lambda x: np.zeros(2),
                         constraints=lambda x: np.zeros(1), constraints_jacobian=lambda x: np.ones((1, 2)),
                         c_lower=[0.0], c_upper=[0.0])
-    sqp = _SQP(p, ProblemData.from_problem(p), SQPSettings(), phase, None)
+    # the order of the tries without the composite step and without relaxing first
+    settings = SQPSettings(normal_step=False, relax_tolerated=False)
+    sqp = _SQP(p, ProblemData.from_problem(p), settings, phase, None)
     sqp.qps = stub = _StubQPs([1e-2, 0.0, 0.0])
     pt = SimpleNamespace(g=np.zeros(2), c=np.zeros(1), jac=np.ones((1, 2)), x=np.zeros(2))
     large = 1.0  # l1 violation far above 10 x tol_feasibility
@@ -138,3 +144,22 @@ def test_elastic_first_only_in_the_feasibility_phase_while_the_violation_is_larg
     sqp._direction(pt, np.eye(2), large)
     sqp._direction(pt, np.eye(2), 1e-3)
     assert stub.calls == ["normal", "relaxed", "elastic"] * 2
+
+
+@pytest.mark.parametrize("relaxes", [True, False])
+def test_relaxed_qp_first_and_no_repeated_tries(relaxes):
+    # relax_tolerated: the relaxed QP comes first; the plain QP only when relaxing changed
+    # something, and the relaxed QP is not solved twice from a cold start
+    from gaitkit.sqp.solver import _SQP
+
+    p = FunctionProblem(2, objective=lambda x: 0.0, objective_gradient=lambda x: np.zeros(2),
+                        constraints=lambda x: np.zeros(1), constraints_jacobian=lambda x: np.ones((1, 2)),
+                        c_lower=[0.0], c_upper=[0.0])
+    sqp = _SQP(p, ProblemData.from_problem(p), SQPSettings(normal_step=False), "optimize", None)
+    sqp.qps = stub = _StubQPs([1e-2], relaxes=relaxes)
+    pt = SimpleNamespace(g=np.zeros(2), c=np.zeros(1), jac=np.ones((1, 2)), x=np.zeros(2))
+    sqp._direction(pt, np.eye(2), 1.0)
+    if relaxes:
+        assert stub.calls == ["relaxed", "normal", "elastic"]
+    else:
+        assert stub.calls == ["relaxed", "elastic"]

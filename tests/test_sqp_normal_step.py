@@ -17,7 +17,7 @@ import pytest
 from gaitkit.sqp import FunctionProblem, SQPSettings
 from gaitkit.sqp.merit import violation
 from gaitkit.sqp.problem import ProblemData
-from gaitkit.sqp.qp import SubproblemSolver
+from gaitkit.sqp.qp import QPStep, SubproblemSolver
 
 EPS = 1e-3  # near-dependence of the two equality rows
 
@@ -106,14 +106,30 @@ def test_large_violation_without_progress_is_left_to_the_elastic_mode():
     assert not qps.consistent(step)
 
 
-def test_feasibility_phase_does_not_use_the_targets():
+def test_both_phases_use_the_targets_unless_switched_off():
     from gaitkit.sqp.solver import _SQP
 
     p = FunctionProblem(1, objective=lambda x: float(x[0] ** 2), objective_gradient=lambda x: 2 * x)
     data = ProblemData.from_problem(p)
-    assert _SQP(p, data, SQPSettings(), "feasibility", None).qps.normal_step is False
-    assert _SQP(p, data, SQPSettings(), "optimize", None).qps.normal_step is True
-    assert _SQP(p, data, SQPSettings(normal_step=False), "optimize", None).qps.normal_step is False
+    for phase in ("feasibility", "optimize"):
+        assert _SQP(p, data, SQPSettings(), phase, None).qps.normal_step is True
+        assert _SQP(p, data, SQPSettings(normal_step=False), phase, None).qps.normal_step is False
+
+
+@pytest.mark.parametrize("normal_step", [True, False])
+def test_elastic_first_only_without_the_normal_step(normal_step):
+    # the feasibility phase goes straight to the elastic QP after an elastic step only when
+    # the composite step is off (with it, the targets keep the normal QP consistent)
+    from gaitkit.sqp.solver import _SQP
+
+    p = FunctionProblem(1, objective=lambda x: float(x[0] ** 2), objective_gradient=lambda x: 2 * x)
+    data = ProblemData.from_problem(p)
+    sqp = _SQP(p, data, SQPSettings(normal_step=normal_step), "feasibility", None)
+    elastic = QPStep(d=np.zeros(1), y=np.zeros(0), z=np.zeros(1), iterations=1, status="solved",
+                     lin_max=0.0, lin_l1=0.0, elastic=True, finite=True)
+    sqp._direction_tries = lambda pt, H, v1: (elastic, 1, "E")
+    sqp._direction(None, None, 1.0)
+    assert sqp._elastic_first is (not normal_step)
 
 
 @pytest.mark.parametrize("normal_step", [True, False])
@@ -132,3 +148,37 @@ def test_solver_converges_on_the_ill_conditioned_problem(normal_step):
                             "trust_radius_initial": 0.01, "max_iterations": 300})
     assert res.success
     np.testing.assert_allclose(res.x, 0.0, atol=1e-4)
+
+
+def _blocked():
+    """One equality row x0 + x1 = 0.05 (violated 5x the 1e-2 threshold of 'large') and a
+    satisfied, active inequality row x0 <= 0: the least-squares correction (0.025, 0.025)
+    pushes x0 out, so the ratio test stops it at theta = 0; sliding along x0 = 0 does not."""
+    p = FunctionProblem(2, constraints=lambda x: np.zeros(2), constraints_jacobian=lambda x: np.zeros((2, 2)),
+                        c_lower=[0.05, -np.inf], c_upper=[0.05, 0.0])
+    data = ProblemData.from_problem(p)
+    J = np.array([[1.0, 1.0], [1.0, 0.0]])
+    return data, np.eye(2), np.zeros(2), np.zeros(2), J
+
+
+@pytest.mark.parametrize("bounded", [True, False])
+def test_bounded_normal_step_slides_along_a_blocking_row(bounded):
+    data, H, g, c, J = _blocked()
+    qps = SubproblemSolver(data, SQPSettings(normal_step_qp=bounded), normal_step=True)
+    qps.radius = 0.02
+    A, C = J[data.eq], J[data.ineq]
+    b, l, u = qps._bounds(c)
+    lb, ub = qps.step_box(np.zeros(2))
+    targets = qps._composite_targets(A, C, b, l, u, lb, ub)
+    if not bounded:
+        # the ratio test alone: no progress on a large violation, left to the elastic mode
+        assert targets is None and qps.targets_reason.startswith("no progress")
+        return
+    b2, l2, u2 = targets
+    # n = (0, 0.8 radius): the satisfied row stays satisfied, the violation falls by 0.016
+    np.testing.assert_allclose(b2, [0.8 * 0.02], atol=1e-6)
+    assert np.array_equal(l2, l) and np.array_equal(u2, u)
+    step = qps.solve(H, g, c, J, np.zeros(2))
+    assert qps.consistent(step)
+    assert step.d[0] <= 1e-8 and np.max(np.abs(step.d)) <= 0.02 + 1e-12
+    assert violation(c + J @ step.d, data.c_lower, data.c_upper)[0] < 0.05 - 0.015

@@ -9,7 +9,10 @@ Jacobian ``J``)::
            x_lower - x <= d <= x_upper - x    (ProxQP box constraints)
 
 Both QP objects are built once (dimensions are fixed) and then ``update``-d and
-warm-started from the previous result.
+warm-started from the previous result.  The equality rows reach ProxQP in an
+orthonormal basis of their row space (``SQPSettings.qp_orthonormal_equalities``, an
+exact reformulation; multipliers mapped back), and their right-hand sides may be
+the composite-step targets (``SQPSettings.normal_step``, :meth:`SubproblemSolver._composite_targets`).
 
 Elastic subproblem (linearisation inconsistent). Rows are relaxed in two ways,
 so that ``d = 0`` is always feasible and the QP always has a solution:
@@ -133,6 +136,7 @@ def _configure(qp, settings: SQPSettings) -> None:
     s.eps_duality_gap_abs = settings.qp_eps_abs
     s.eps_duality_gap_rel = 0.0
     s.max_iter = settings.qp_max_iterations
+    s.max_iter_in = settings.qp_max_inner_iterations
     s.verbose = False
     s.compute_timings = False
     s.initial_guess = proxsuite.proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
@@ -215,6 +219,12 @@ class SubproblemSolver:
         self._screened: dict[int, _Holder] = {}
         self._prev_d: np.ndarray | None = None
         self._last_screen = None
+        self._eq_map = None   # (U, S) of the equality rows' SVD (:meth:`_orthonormal_rows`)
+        self._normal_ls: dict[int, _Holder] = {}   # bounded normal-step QPs by row count
+        #: why the last composite-step computation kept the QP's own right-hand sides
+        #: ("not cut", "no progress (theta ...)"; a diagnostic)
+        self.targets_reason = ""
+        self.normal_ls_iterations = 0
 
     def step_box(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of the step d: the variable bounds shifted to x, cut by the trust region."""
@@ -246,6 +256,15 @@ class SubproblemSolver:
         else:
             l = u = None
         return b, l, u
+
+    def relaxes(self, c: np.ndarray) -> bool:
+        """Whether ``relax=True`` changes the QP at ``c`` (some row violated by no more than
+        half the feasibility tolerance, see :meth:`_bounds`)."""
+        d = self.data
+        small = 0.5 * self.settings.tol_feasibility
+        rows = self._rows
+        dist = np.maximum(d.c_lower[rows] - c[rows], 0.0) + np.maximum(c[rows] - d.c_upper[rows], 0.0)
+        return bool(np.any((dist > 0) & (dist <= small)))
 
     @property
     def warm_started(self) -> bool:
@@ -282,8 +301,9 @@ class SubproblemSolver:
             targets = self._composite_targets(A, C, b, l, u, lb, ub) if self.normal_step else None
             if targets is not None:
                 b, l, u = targets
+            Aq, bq = self._orthonormal_rows(A, b)
             if self._screening and not polish:
-                screened = self._solve_screened(H, g, A, b, C, l, u, lb, ub, c, J)
+                screened = self._solve_screened(H, g, Aq, bq, C, l, u, lb, ub, c, J)
                 if screened is not None:
                     self._last = (c, J, x, lb, ub)
                     return self._with_targets(screened, A, C, targets)
@@ -291,7 +311,7 @@ class SubproblemSolver:
             if polish:
                 settings.eps_abs = max(1e-3 * self.settings.qp_eps_abs, 1e-14)
             try:
-                res = self._normal.run(H, g, A, b, C, l, u, lb, ub, cold=cold)
+                res = self._normal.run(H, g, Aq, bq, C, l, u, lb, ub, cold=cold)
             finally:
                 settings.eps_abs = self.settings.qp_eps_abs
             self._last = (c, J, x, lb, ub)
@@ -299,6 +319,42 @@ class SubproblemSolver:
             return self._with_targets(self._unpack(res, c, J, lb, ub, elastic=False), A, C, targets)
         finally:
             self.time += time.perf_counter() - t0
+
+    def _orthonormal_rows(self, A, b):
+        """The equality rows ``A d = b`` as ``V^T d = S^-1 U^T b`` (``A = U S V^T``, thin SVD).
+
+        Same solution set and same step when ``A`` has full row rank (checked: otherwise
+        the rows are passed as they are), but orthonormal rows: the walking problem's
+        contact rows are nearly dependent (condition number ~5e5), which slows ProxQP's
+        proximal method.  Measured on 40 captured normal QPs of the walking problem at the
+        paper's size: 1.5-2x fewer ProxQP iterations on consistent QPs, 5x fewer before it
+        reports an inconsistent one; steps equal to 1e-6.  The multipliers are mapped back
+        by :meth:`_equality_multipliers`.
+        """
+        self._eq_map = None
+        if A is None or not self.settings.qp_orthonormal_equalities or A.shape[0] > A.shape[1]:
+            return A, b
+        U, sig, Vt = np.linalg.svd(A, full_matrices=False)
+        if not (sig.size and sig[-1] > 1e-10 * sig[0]):
+            return A, b
+        self._eq_map = (U, sig)
+        return Vt, (U.T @ b) / sig
+
+    def _equality_rhs(self, b):
+        """``b`` in the row basis of the last :meth:`_orthonormal_rows` (for re-solves)."""
+        if self._eq_map is None:
+            return b
+        U, sig = self._eq_map
+        return (U.T @ b) / sig
+
+    def _equality_multipliers(self, y):
+        """Multipliers of the original equality rows from those of the solved QP rows:
+        ``y^T (V^T d - S^-1 U^T b) = (U S^-1 y)^T (A d - b)``."""
+        y = np.asarray(y, dtype=float)
+        if self._eq_map is None:
+            return y
+        U, sig = self._eq_map
+        return U @ (y / sig)
 
     @staticmethod
     def _with_targets(step: QPStep, A, C, targets) -> QPStep:
@@ -323,7 +379,9 @@ class SubproblemSolver:
         cuts the minimum-norm correction ``n(0)`` is anything changed: then ``lam``
         is the smallest (by bisection) keeping ``n`` within 0.8 of the radius, and
         ``n`` is shortened by a ratio test to stay inside the step box and keep
-        every row that ``d = 0`` satisfies satisfied.  The QP then asks
+        every row that ``d = 0`` satisfies satisfied (when that test cuts it, the bounded
+        least-squares QP of :meth:`_bounded_normal` is used if it reduces the residual
+        more, ``SQPSettings.normal_step_qp``).  The QP then asks
         ``A d = A n`` instead of ``b`` and lets a violated inequality row stop at
         ``C n``: ``d = n`` is feasible, so the QP is consistent, no row is asked to
         get worse, and the linearised violation falls as far as the box allows.
@@ -361,6 +419,7 @@ class SubproblemSolver:
         if not (np.max(np.abs(n)) > limit):
             # the trust region does not cut the least-squares correction: keep the QP as
             # it is (variable bounds alone are left to the QP and its fallbacks)
+            self.targets_reason = "not cut"
             return None
         lo_l, hi_l = 0.0, float(sig[0] ** 2)
         while np.max(np.abs(step(hi_l))) > limit:
@@ -384,12 +443,17 @@ class SubproblemSolver:
                 t_lo = np.where(ok & (val < 0), lo_ / val, np.inf)
                 theta = min(theta, float(np.min(t_hi, initial=np.inf)), float(np.min(t_lo, initial=np.inf)))
         n = 0.99 * max(theta, 0.0) * n
+        if theta < 1.0 and self.settings.normal_step_qp:
+            bounded = self._bounded_normal(M, r, hi_l, C, l, u, lb, ub, limit)
+            if bounded is not None and np.abs(M @ bounded - r).sum() < np.abs(M @ n - r).sum():
+                n = bounded
         if (np.abs(M @ n - r).sum() > 0.9 * np.abs(r).sum()
                 and np.max(np.abs(r)) > 10.0 * self.settings.tol_feasibility):
             # the box allows (almost) no progress on a large violation: a stationary point
             # of the violation or a bound in the way; leave it to the fallbacks (elastic
             # mode, which detects infeasibility). Tolerance-level violations along
             # ill-conditioned directions are kept as they are while the step optimises.
+            self.targets_reason = f"no progress (theta {theta:.1e})"
             return None
         tol = 1e-3 * self.feasibility_tolerance
         if eq.size:
@@ -401,6 +465,47 @@ class SubproblemSolver:
             l = np.where(cn < l - tol, cn, l)
             u = np.where(cn > u + tol, cn, u)
         return b, l, u
+
+    def _bounded_normal(self, M, r, lam, C, l, u, lb, ub, limit):
+        """The normal step as a bounded least-squares QP, when the ratio test cuts it.
+
+        ``min ||M n - r||^2 + lam ||n||^2`` over ``n`` in the step box (further cut to
+        ``limit``) keeping every inequality row that ``d = 0`` satisfies satisfied: where the
+        ratio test stops at the first row in the way (often at once: an active torque limit
+        or ZMP edge), this slides along it.  Rows the box cannot make active are left out
+        (exact, as in :meth:`_solve_screened`) and verified on the solution.  Returns ``n``
+        or None (ProxQP did not solve it, or a left-out row would be violated).
+        """
+        nvar = M.shape[1]
+        H = M.T @ M + lam * np.eye(nvar)
+        g = -(M.T @ r)
+        lbn, ubn = np.maximum(lb, -limit), np.minimum(ub, limit)
+        if C is None:
+            rows = np.zeros(0, int)
+            Cs, ls, us = np.zeros((16, nvar)), np.full(16, -np.inf), np.full(16, np.inf)
+        else:
+            ok = (l <= 0) & (u >= 0)
+            lo_ = np.where(ok, l, -np.inf)
+            hi_ = np.where(ok, u, np.inf)
+            slack = np.minimum(hi_, -lo_)
+            reach = np.abs(C) @ np.maximum(np.abs(lbn), np.abs(ubn))
+            rows = np.flatnonzero(ok & (slack <= reach))
+            Cs, ls, us = _padded(C, lo_, hi_, rows, _bucket(rows.size))
+        size = Cs.shape[0]
+        holder = self._normal_ls.get(size)
+        if holder is None:
+            holder = self._normal_ls[size] = _Holder(nvar, 0, size, self.settings)
+        res = holder.run(H, g, None, None, Cs, ls, us, lbn, ubn, cold=True)
+        self.normal_ls_iterations += int(res.info.iter)
+        if _STATUS.get(res.info.status) not in ("solved", "max_iter"):
+            return None
+        n = np.clip(np.array(res.x), lbn, ubn)
+        if C is not None:
+            cn = C @ n
+            tol = 1e-3 * self.feasibility_tolerance
+            if np.any(ok & ((cn < lo_ - tol) | (cn > hi_ + tol))):
+                return None
+        return n
 
     def _solve_screened(self, H, g, A, b, C, l, u, lb, ub, c, J) -> QPStep | None:
         """The normal QP on the inequality rows that can become active, verified on all rows.
@@ -440,7 +545,7 @@ class SubproblemSolver:
             if not bad.any():
                 y = np.zeros(self.data.m)
                 if self.data.eq.size:
-                    y[self.data.eq] = res.y
+                    y[self.data.eq] = self._equality_multipliers(res.y)
                 y_in = np.zeros(n_in)
                 y_in[rows] = res.z[:rows.size]
                 y[self.data.ineq] = y_in
@@ -464,6 +569,8 @@ class SubproblemSolver:
         t0 = time.perf_counter()
         try:
             b, l, u = self._bounds(c_shifted)
+            if b is not None:
+                b = self._equality_rhs(b)
             if self._last_screen is not None:
                 # the same reduced row set (its matrices are still loaded in that QP)
                 holder, rows, size = self._last_screen
@@ -473,7 +580,7 @@ class SubproblemSolver:
                 dvec = np.clip(np.array(res.x[: self.data.n]), lb, ub)
                 y = np.zeros(self.data.m)
                 if self.data.eq.size:
-                    y[self.data.eq] = res.y
+                    y[self.data.eq] = self._equality_multipliers(res.y)
                 y_in = np.zeros(self.data.ineq.size)
                 y_in[rows] = res.z[:rows.size]
                 y[self.data.ineq] = y_in
@@ -490,7 +597,7 @@ class SubproblemSolver:
         y = np.zeros(data.m)
         n_in = data.ineq.size
         if data.eq.size:
-            y[data.eq] = res.y
+            y[data.eq] = self._equality_multipliers(res.y)
         if n_in:
             y[data.ineq] = res.z[:n_in]
         z = np.array(res.z[n_in:n_in + data.n])

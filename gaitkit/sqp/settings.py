@@ -117,6 +117,12 @@ class SQPSettings:
         n=330, m=1000), so it is kept small; consistent warm-started QPs need a
         few to ~15. A QP stopped at the limit is still used when its recomputed
         linearised-constraint residual is small.
+    qp_max_inner_iterations : int, default 40
+        ProxQP inner iterations per outer iteration (``settings.max_iter_in``, ProxQP's
+        default 1500).  A safety net: on an inconsistent QP that ProxQP does not
+        recognise, the default let one solve run 100 x 1501 iterations (219 s, the
+        walking problem's feasibility phase at 13 nodes); on 40 captured walking QPs
+        the cap changed no solution and no status.
     qp_backend : {"primal-dual", "primal", "automatic"}, default "primal-dual"
         ProxQP dense factorisation (``DenseBackend.PrimalDualLDLT``,
         ``PrimalLDLT``, ``Automatic``). ProxQP's automatic choice picks
@@ -157,7 +163,29 @@ class SQPSettings:
         least-squares normal step inside the step box achieves (Byrd & Omojokun's
         composite step; see ``SubproblemSolver._composite_targets``), so that the QP
         is consistent by construction even when the equality Jacobian is
-        ill-conditioned and the trust region small.
+        ill-conditioned and the trust region small.  Both phases; in the
+        feasibility phase it replaces going straight to the elastic QP after an
+        elastic step.
+    normal_step_qp : bool, default True
+        When the ratio test of the normal step stops it short (a satisfied row or a
+        bound in the way), compute it instead as a bounded least-squares QP that keeps
+        the satisfied rows satisfied and slides along them
+        (``SubproblemSolver._bounded_normal``).  Without it the composite step often
+        made no progress on a large violation and the elastic QP (much dearer) ran.
+    relax_tolerated : bool, default True
+        Solve the relaxed QP first at every iteration: rows violated by no more than
+        half the feasibility tolerance are asked not to get worse rather than to be
+        removed (``SubproblemSolver._bounds``).  On ill-conditioned constraints
+        (the walking problem's contact rows) removing a tolerance-level violation
+        costs objective along a near-null direction of the Jacobian, and the SQP
+        then trades objective for feasibility instead of converging; the final
+        violation may be up to that half tolerance.
+    qp_orthonormal_equalities : bool, default True
+        Hand the normal QP's equality rows to ProxQP in an orthonormal basis of
+        their row space (``A = U S V^T``: ``V^T d = S^-1 U^T b``), an exact
+        reformulation when ``A`` has full row rank (else the rows are passed as
+        they are); multipliers are mapped back.  See
+        ``SubproblemSolver._orthonormal_rows``.
     trust_radius_initial : float, default inf
     trust_radius_min : float, default 1e-8
     verbose : bool, default False
@@ -188,12 +216,16 @@ class SQPSettings:
     feasibility_proximal: float = 1.0
     qp_eps_abs: float = 1e-8
     qp_max_iterations: int = 100
+    qp_max_inner_iterations: int = 40
     qp_backend: str = "primal-dual"
     qp_warm_start: str = "previous-reset"
     qp_update_preconditioner: bool = True
     trust_region: bool = True
     qp_screening: bool = True
     normal_step: bool = True
+    qp_orthonormal_equalities: bool = True
+    normal_step_qp: bool = True
+    relax_tolerated: bool = True
     trust_radius_initial: float = math.inf
     trust_radius_min: float = 1e-8
     verbose: bool = False
@@ -214,7 +246,7 @@ class SQPSettings:
             if not (isinstance(value, (int, float)) and value >= 0 and math.isfinite(value)):
                 raise ValueError(f"SQPSettings.{name} must be a finite number >= 0, got {value!r}")
         for name in ("max_iterations", "line_search_max_evaluations", "qp_max_iterations",
-                     "elastic_max_slacks"):
+                     "qp_max_inner_iterations", "elastic_max_slacks"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"SQPSettings.{name} must be an integer >= 0, got {value!r}")

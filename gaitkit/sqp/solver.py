@@ -3,13 +3,15 @@
 At each iterate ``x_k``:
 
 1. evaluate ``f, g, c, J`` (and the residual) once (:class:`~.evaluation.Evaluator`);
-2. build ``H`` (:class:`~.hessian.HessianModel`) and solve the normal QP (in the
-   optimisation phase with composite-step targets when the trust region cuts the
-   least-squares constraint correction, :meth:`~.qp.SubproblemSolver._composite_targets`); if its
-   linearised constraints look inconsistent (ProxQP reports infeasibility or the
-   recomputed residual exceeds ``max(0.1 tol_feasibility, 100 qp_eps_abs)``),
-   re-solve it once from a cold start (ProxQP's infeasibility test misfires on
-   warm starts), and if it is still inconsistent solve the elastic QP (:mod:`~.qp`);
+2. build ``H`` (:class:`~.hessian.HessianModel`) and solve the normal QP, first with the
+   rows violated within half the tolerance asked only not to get worse
+   (``relax_tolerated``), with composite-step targets when the trust region cuts the
+   least-squares constraint correction (:meth:`~.qp.SubproblemSolver._composite_targets`,
+   a bounded least-squares QP when a row blocks it); if its linearised constraints look
+   inconsistent (ProxQP reports infeasibility or the recomputed residual exceeds
+   ``max(0.5 tol_feasibility, 100 qp_eps_abs)``), re-solve the plain QP, then once from a
+   cold start (ProxQP's infeasibility test misfires on warm starts), and if it is still
+   inconsistent solve the elastic QP (:mod:`~.qp`);
 3. stop if ``max_violation(x_k) <= tol_feasibility`` and
    ``kkt_residual(x_k) <= tol_optimality`` (:func:`~.merit.kkt_residual`, with
    the multipliers of the QP at ``x_k``); in the feasibility phase stop as soon as
@@ -155,16 +157,17 @@ class _SQP:
         self.ev = Evaluator(problem, data, use_objective=not self.feasibility)
         self.hess: HessianModel | None = None      # built after the first evaluation
         self.hessian_base = "proximal" if self.feasibility else "?"
-        # The composite-step targets serve the optimisation phase; measured on the walking
-        # problem they stall the feasibility phase (least-norm steps already target feasibility).
-        self.qps = SubproblemSolver(data, settings, normal_step=settings.normal_step and not self.feasibility)
+        # The composite-step targets serve both phases.  Before the bounded least-squares
+        # normal step (SQPSettings.normal_step_qp) they stalled the feasibility phase: the
+        # ratio test alone made no progress whenever a satisfied row was in the way.
+        self.qps = SubproblemSolver(data, settings, normal_step=settings.normal_step)
         self.mu = settings.initial_penalty
         self.rho = settings.elastic_weight
         self._after_elastic = False
         self.rows: list[IterationRecord] = []
         self.iterates: list[dict] = []
         self.n_steps = 0
-        self._relax_first = False
+        self._relax_first = settings.relax_tolerated
         self._elastic_first = False
         self.qps.radius = settings.trust_radius_initial if settings.trust_region else math.inf
 
@@ -324,8 +327,9 @@ class _SQP:
     def _direction(self, pt: Point, H: np.ndarray, v1: float) -> tuple[QPStep, int, str]:
         step, iters, note = self._direction_tries(pt, H, v1)
         # Inconsistency through tolerated violations tends to persist from one iterate to
-        # the next: try the relaxed QP first next time (saves two failed QP solves).
-        self._relax_first = note == " r"
+        # the next: try the relaxed QP first next time (saves two failed QP solves).  With
+        # SQPSettings.relax_tolerated (default) the relaxed QP always comes first.
+        self._relax_first = self.s.relax_tolerated or note == " r"
         # In the feasibility phase the elastic QP is the natural step (with a constant
         # objective it minimises the linearised l1 violation in the trust region); while
         # the violation stays large after an elastic step, go to it directly instead of
@@ -333,7 +337,7 @@ class _SQP:
         # problem at 13 nodes: those failures took a third of the phase).  Ending it as soon
         # as an elastic step meets all linearised rows was tried and measured worse (normal
         # walking from six perturbed starts: median 31 s instead of 15 s, one poor minimum).
-        self._elastic_first = self.feasibility and step.elastic
+        self._elastic_first = self.feasibility and step.elastic and not self.qps.normal_step
         return step, iters, note
 
     def _direction_tries(self, pt: Point, H: np.ndarray, v1: float) -> tuple[QPStep, int, str]:
@@ -341,22 +345,26 @@ class _SQP:
         iters = 0
         if self._elastic_first and v1 > 10.0 * self.s.tol_feasibility:  # v1: l1 violation
             return self._elastic_direction(pt, H, v1, iters)
+        relaxes = qps.relaxes(pt.c)
+        relaxed_cold = False   # the relaxed QP already failed from a cold start
         if self._relax_first:
             step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x, relax=True)
             iters += step.iterations
             if qps.consistent(step):
-                return step, iters, " r"
-        step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x)
-        iters += step.iterations
-        if qps.consistent(step):
-            return step, iters, ""
+                return step, iters, " r" if relaxes else ""
+            relaxed_cold = not qps.warm_started
+        if not (self._relax_first and not relaxes):   # else: the same QP, just solved
+            step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x)
+            iters += step.iterations
+            if qps.consistent(step):
+                return step, iters, ""
         if qps.warm_started:
             # ProxQP's infeasibility test gives false positives from warm starts: retry cold.
             step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x, cold=True)
             iters += step.iterations
             if qps.consistent(step):
                 return step, iters, " C"
-        if self.s.tol_feasibility > 0:
+        if self.s.tol_feasibility > 0 and relaxes and not relaxed_cold:
             # Inconsistent only through violations the tolerance accepts anyway (typical of
             # ill-conditioned equality Jacobians): keep those rows as they are.
             step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x, cold=True, relax=True)
