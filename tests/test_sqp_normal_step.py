@@ -182,3 +182,21 @@ def test_bounded_normal_step_slides_along_a_blocking_row(bounded):
     assert qps.consistent(step)
     assert step.d[0] <= 1e-8 and np.max(np.abs(step.d)) <= 0.02 + 1e-12
     assert violation(c + J @ step.d, data.c_lower, data.c_upper)[0] < 0.05 - 0.015
+
+
+def test_bounded_normal_step_iterations_are_counted_in_the_step():
+    data, H, g, c, J = _blocked()
+    qps = SubproblemSolver(data, SQPSettings(), normal_step=True)
+    qps.radius = 0.02
+    step = qps.solve(H, g, c, J, np.zeros(2))
+    assert qps.normal_ls_iterations > 0
+    assert step.iterations > qps.normal_ls_iterations   # the normal QP's own iterations on top
+
+
+def test_relaxes_only_for_violations_within_half_the_tolerance():
+    data, H, g, c, J = _blocked()             # row 0: equality at 0.05, row 1: <= 0
+    qps = SubproblemSolver(data, SQPSettings(tol_feasibility=1e-3))
+    assert not qps.relaxes(np.array([0.05, -1.0]))          # nothing violated
+    assert qps.relaxes(np.array([0.05 + 4e-4, -1.0]))       # within 5e-4
+    assert not qps.relaxes(np.array([0.05 + 6e-4, -1.0]))   # beyond half the tolerance
+    assert qps.relaxes(np.array([0.05, 3e-4]))              # an inequality just violated

@@ -224,6 +224,7 @@ class SubproblemSolver:
         #: why the last composite-step computation kept the QP's own right-hand sides
         #: ("not cut", "no progress (theta ...)"; a diagnostic)
         self.targets_reason = ""
+        #: ProxQP iterations of all bounded normal-step QPs (counted in their QPStep too)
         self.normal_ls_iterations = 0
 
     def step_box(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -298,7 +299,9 @@ class SubproblemSolver:
             C = J[d.ineq] if d.ineq.size else None
             b, l, u = self._bounds(c, relax)
             lb, ub = self.step_box(x)
+            before = self.normal_ls_iterations
             targets = self._composite_targets(A, C, b, l, u, lb, ub) if self.normal_step else None
+            extra = self.normal_ls_iterations - before   # ProxQP iterations of a bounded normal step
             if targets is not None:
                 b, l, u = targets
             Aq, bq = self._orthonormal_rows(A, b)
@@ -306,7 +309,7 @@ class SubproblemSolver:
                 screened = self._solve_screened(H, g, Aq, bq, C, l, u, lb, ub, c, J)
                 if screened is not None:
                     self._last = (c, J, x, lb, ub)
-                    return self._with_targets(screened, A, C, targets)
+                    return self._with_targets(screened, A, C, targets, extra)
             settings = self._normal.qp.settings
             if polish:
                 settings.eps_abs = max(1e-3 * self.settings.qp_eps_abs, 1e-14)
@@ -316,7 +319,7 @@ class SubproblemSolver:
                 settings.eps_abs = self.settings.qp_eps_abs
             self._last = (c, J, x, lb, ub)
             self._last_screen = None
-            return self._with_targets(self._unpack(res, c, J, lb, ub, elastic=False), A, C, targets)
+            return self._with_targets(self._unpack(res, c, J, lb, ub, elastic=False), A, C, targets, extra)
         finally:
             self.time += time.perf_counter() - t0
 
@@ -357,8 +360,11 @@ class SubproblemSolver:
         return U @ (y / sig)
 
     @staticmethod
-    def _with_targets(step: QPStep, A, C, targets) -> QPStep:
-        """Attach the violation of the normal-step targets ``(b, l, u)`` (None: none used)."""
+    def _with_targets(step: QPStep, A, C, targets, extra_iterations: int = 0) -> QPStep:
+        """Attach the violation of the normal-step targets ``(b, l, u)`` (None: none used) and
+        count the ProxQP iterations spent on computing them."""
+        if extra_iterations:
+            step = replace(step, iterations=step.iterations + extra_iterations)
         if targets is None or not step.finite:
             return step
         b, l, u = targets

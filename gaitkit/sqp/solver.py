@@ -337,6 +337,7 @@ class _SQP:
         # problem at 13 nodes: those failures took a third of the phase).  Ending it as soon
         # as an elastic step meets all linearised rows was tried and measured worse (normal
         # walking from six perturbed starts: median 31 s instead of 15 s, one poor minimum).
+        # With the composite step the normal QP stays consistent, so it is tried first.
         self._elastic_first = self.feasibility and step.elastic and not self.qps.normal_step
         return step, iters, note
 
