@@ -24,8 +24,11 @@ the walking direction (list); the order of z5, z6 (tilt, rotation) is inferred.
 Angle limits: Table AI of the paper where it lists the joint (its sign convention is "the
 first-named motion is the lower limit", e.g. hip flexion/extension -102..41 means 102 deg of
 flexion and 41 of extension; converted to OpenSim signs here), AAOS (1965) average ranges of
-motion for the joints it omits.  Table AI gives lumbar limits only; gaitkit applies them to
-each of the four spine joints (an assumption; the spine joints share the motion in reality).
+motion for the joints it omits.  Table AI gives lumbar limits only, for a spine of four
+joints; gaitkit shares them out equally, so that the four joints together have Table AI's
+range (an assumption).  Applying the whole range to each joint, as gaitkit did at first, let
+the trunk of the ``gait`` preset (two free spine joints) flex 150 deg, and effort-minimal
+walking then leaned forward by 10-35 deg on average (measured; see README).
 """
 
 from __future__ import annotations
@@ -136,15 +139,22 @@ _RIGHT_LEG = (
 )
 
 # Spine (z21-z32): four joints of extension (+ = backward), bending (+ = to the right), rotation
-# (+ = to the left), as OpenSim's lumbar joint.  Table AI lumbar limits for each: extension/flexion
-# -30..75 -> extension 30, flexion 75; tilt (bending) +-25; rotation +-30.
+# (+ = to the left), as OpenSim's lumbar joint.  Table AI lumbar limits, for the four together:
+# extension/flexion -30..75 -> extension 30, flexion 75; tilt (bending) +-25; rotation +-30;
+# each joint gets a quarter (see the module docstring).
+SPINE_JOINTS = 4
+#: Table AI's lumbar ranges (deg, OpenSim signs) for the whole spine, shared by the SPINE_JOINTS
+SPINE_RANGES_DEG = {"extension": (-75.0, 30.0), "bending": (-25.0, 25.0), "rotation": (-30.0, 30.0)}
+
+
 def _spine(prefix: str, first_number: int, group: str) -> tuple[Dof, ...]:
+    share = {k: (lo / SPINE_JOINTS, hi / SPINE_JOINTS) for k, (lo, hi) in SPINE_RANGES_DEG.items()}
     return (
-        _rot(f"{prefix}_extension", prefix, NY, -75, 30, 250, "xiang2009", "kumar1996",
+        _rot(f"{prefix}_extension", prefix, NY, *share["extension"], 250, "xiang2009", "kumar1996",
              first_number, True, None, group, mirror="keep"),
-        _rot(f"{prefix}_bending", prefix, X, -25, 25, 150, "xiang2009", "kumar1996",
+        _rot(f"{prefix}_bending", prefix, X, *share["bending"], 150, "xiang2009", "kumar1996",
              first_number + 1, True, None, group, mirror="flip"),
-        _rot(f"{prefix}_rotation", prefix, Z, -30, 30, 80, "xiang2009", "kumar1996",
+        _rot(f"{prefix}_rotation", prefix, Z, *share["rotation"], 80, "xiang2009", "kumar1996",
              first_number + 2, True, None, group, mirror="flip"),
     )
 

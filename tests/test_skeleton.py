@@ -107,12 +107,18 @@ def test_dof_count_and_joint_limits(model):
         assert model.effortLimit[model.idx_vs[jid]] == pytest.approx(DOFS[name].torque_max)
     # Table AI, converted to OpenSim signs (first-named motion is the paper's lower limit)
     table_ai = {"ankle_angle_r": (-55, 20), "knee_angle_r": (0, 138), "hip_flexion_r": (-41, 102),
-                "hip_adduction_r": (-46, 34), "hip_rotation_r": (-49, 32), "lumbar_bending": (-25, 25),
-                "lumbar_extension": (-75, 30), "lumbar_rotation": (-30, 30), "arm_flex_l": (-60, 180),
+                "hip_adduction_r": (-46, 34), "hip_rotation_r": (-49, 32), "arm_flex_l": (-60, 180),
                 "arm_add_l": (-180, 45), "elbow_flex_l": (0, 140)}
     for name, (lo, hi) in table_ai.items():
         assert (math.degrees(DOFS[name].lower), math.degrees(DOFS[name].upper)) == pytest.approx((lo, hi))
         assert DOFS[name].limit_source == "xiang2009"
+    # Table AI's lumbar limits hold for the four spine joints together, shared equally
+    for motion, (lo, hi) in {"bending": (-25, 25), "extension": (-75, 30), "rotation": (-30, 30)}.items():
+        joints = [DOFS[f"{j}_{motion}"] for j in ("lumbar", "thoracolumbar", "midthoracic", "upperthoracic")]
+        assert sum(math.degrees(d.lower) for d in joints) == pytest.approx(lo)
+        assert sum(math.degrees(d.upper) for d in joints) == pytest.approx(hi)
+        assert len({(d.lower, d.upper) for d in joints}) == 1
+        assert all(d.limit_source == "xiang2009" for d in joints)
 
 
 def test_every_value_has_a_known_source():

@@ -276,7 +276,7 @@
     <child link="lumbar_extension_link"/>
     <origin xyz="0 0 0.1" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1.30899693899575" upper="0.523598775598299" effort="250" velocity="20"/>
+    <limit lower="-0.327249234748937" upper="0.130899693899575" effort="250" velocity="20"/>
   </joint>
   <link name="lumbar_extension_link"/>
   <joint name="lumbar_bending" type="revolute">
@@ -284,7 +284,7 @@
     <child link="lumbar_bending_link"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-0.436332312998582" upper="0.436332312998582" effort="150" velocity="20"/>
+    <limit lower="-0.109083078249646" upper="0.109083078249646" effort="150" velocity="20"/>
   </joint>
   <link name="lumbar_bending_link"/>
   <joint name="lumbar_rotation" type="revolute">
@@ -292,7 +292,7 @@
     <child link="spine1"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-0.523598775598299" upper="0.523598775598299" effort="80" velocity="20"/>
+    <limit lower="-0.130899693899575" upper="0.130899693899575" effort="80" velocity="20"/>
   </joint>
   <link name="spine1">
     <inertial>
@@ -316,7 +316,7 @@
     <child link="thoracolumbar_extension_link"/>
     <origin xyz="0 0 0.06" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1.30899693899575" upper="0.523598775598299" effort="250" velocity="20"/>
+    <limit lower="-0.327249234748937" upper="0.130899693899575" effort="250" velocity="20"/>
   </joint>
   <link name="thoracolumbar_extension_link"/>
   <joint name="thoracolumbar_bending" type="revolute">
@@ -324,7 +324,7 @@
     <child link="thoracolumbar_bending_link"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-0.436332312998582" upper="0.436332312998582" effort="150" velocity="20"/>
+    <limit lower="-0.109083078249646" upper="0.109083078249646" effort="150" velocity="20"/>
   </joint>
   <link name="thoracolumbar_bending_link"/>
   <joint name="thoracolumbar_rotation" type="revolute">
@@ -332,7 +332,7 @@
     <child link="spine2"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-0.523598775598299" upper="0.523598775598299" effort="80" velocity="20"/>
+    <limit lower="-0.130899693899575" upper="0.130899693899575" effort="80" velocity="20"/>
   </joint>
   <link name="spine2">
     <inertial>
@@ -356,7 +356,7 @@
     <child link="midthoracic_extension_link"/>
     <origin xyz="0 0 0.06" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1.30899693899575" upper="0.523598775598299" effort="250" velocity="20"/>
+    <limit lower="-0.327249234748937" upper="0.130899693899575" effort="250" velocity="20"/>
   </joint>
   <link name="midthoracic_extension_link"/>
   <joint name="midthoracic_bending" type="revolute">
@@ -364,7 +364,7 @@
     <child link="midthoracic_bending_link"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-0.436332312998582" upper="0.436332312998582" effort="150" velocity="20"/>
+    <limit lower="-0.109083078249646" upper="0.109083078249646" effort="150" velocity="20"/>
   </joint>
   <link name="midthoracic_bending_link"/>
   <joint name="midthoracic_rotation" type="revolute">
@@ -372,7 +372,7 @@
     <child link="spine3"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-0.523598775598299" upper="0.523598775598299" effort="80" velocity="20"/>
+    <limit lower="-0.130899693899575" upper="0.130899693899575" effort="80" velocity="20"/>
   </joint>
   <link name="spine3">
     <inertial>
@@ -396,7 +396,7 @@
     <child link="upperthoracic_extension_link"/>
     <origin xyz="0 0 0.06" rpy="0 0 0"/>
     <axis xyz="0 -1 0"/>
-    <limit lower="-1.30899693899575" upper="0.523598775598299" effort="250" velocity="20"/>
+    <limit lower="-0.327249234748937" upper="0.130899693899575" effort="250" velocity="20"/>
   </joint>
   <link name="upperthoracic_extension_link"/>
   <joint name="upperthoracic_bending" type="revolute">
@@ -404,7 +404,7 @@
     <child link="upperthoracic_bending_link"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="1 0 0"/>
-    <limit lower="-0.436332312998582" upper="0.436332312998582" effort="150" velocity="20"/>
+    <limit lower="-0.109083078249646" upper="0.109083078249646" effort="150" velocity="20"/>
   </joint>
   <link name="upperthoracic_bending_link"/>
   <joint name="upperthoracic_rotation" type="revolute">
@@ -412,7 +412,7 @@
     <child link="thorax"/>
     <origin xyz="0 0 0" rpy="0 0 0"/>
     <axis xyz="0 0 1"/>
-    <limit lower="-0.523598775598299" upper="0.523598775598299" effort="80" velocity="20"/>
+    <limit lower="-0.130899693899575" upper="0.130899693899575" effort="80" velocity="20"/>
   </joint>
   <link name="thorax">
     <inertial>
