@@ -26,9 +26,10 @@ first-named motion is the lower limit", e.g. hip flexion/extension -102..41 mean
 flexion and 41 of extension; converted to OpenSim signs here), AAOS (1965) average ranges of
 motion for the joints it omits.  Table AI gives lumbar limits only, for a spine of four
 joints; gaitkit shares them out equally, so that the four joints together have Table AI's
-range (an assumption).  Applying the whole range to each joint, as gaitkit did at first, let
-the trunk of the ``gait`` preset (two free spine joints) flex 150 deg, and effort-minimal
-walking then leaned forward by 10-35 deg on average (measured; see README).
+range (an assumption).  The ``gait`` preset freezes the middle two, so its trunk has half of
+it (flexion 37.5 deg, extension 15, bending +-12.5, rotation +-15).  Applying the whole range
+to each joint, as gaitkit did at first, let that trunk flex 150 deg, and effort-minimal walking
+then leaned forward by 10-35 deg on average (measured; see README).
 """
 
 from __future__ import annotations

@@ -29,7 +29,7 @@ from gaitkit.gait import GaitParameters
 from gaitkit.sqp import SQPSettings, solve
 from gaitkit.walking.problem import WalkingProblem, WalkingSettings
 from gaitkit.walking.scipy_solvers import solve_scipy
-from gaitkit.walking.solve import WALKING_ITERATIONS_PER_RUN, phase_settings, predict_walking
+from gaitkit.walking.solve import WALKING_ITERATIONS_PER_RUN, predict_walking
 
 
 def _row(name, s: dict, wall):
@@ -101,7 +101,7 @@ def main() -> None:
         print(_row(f"sqp#{k}", res.summary, runs[-1][1]), flush=True)
     t_sqp = _repeated("sqp", runs)
     # the conditioning of the contact rows (the reason for the composite step; see README)
-    feas = solve(problem, problem.initial_guess(), phase_settings(SQPSettings(), "feasibility"), phase="feasibility")
+    feas = solve(problem, problem.initial_guess(), SQPSettings(), phase="feasibility")
     eq = problem.c_lower == problem.c_upper
     sv = np.linalg.svd(problem.constraints_jacobian(feas.x)[eq], compute_uv=False)
     print(f"equality Jacobian at the feasible point: {int(eq.sum())} rows, singular values "

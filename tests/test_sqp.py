@@ -577,6 +577,8 @@ def test_bad_constraint_and_options():
         SQPSettings(hessian="newton")
     with pytest.raises(ValueError, match="tol_feasibility"):
         SQPSettings(tol_feasibility=-1.0)
+    with pytest.raises(ValueError, match="qp_max_inner_iterations must be an integer >= 1, got 0"):
+        SQPSettings(qp_max_inner_iterations=0)   # ProxQP would return an unsolved x
     with pytest.raises(TypeError):
         SQPSettings(unknown_option=1)
     with pytest.raises(ValueError, match="phase"):

@@ -93,3 +93,17 @@ def test_rank_deficient_rows_are_passed_unchanged():
     qps, step = _solve(data, H, g, c, J, orthonormal=True, screening=False)
     assert qps._eq_map is None
     assert step.finite
+
+
+def test_screened_path_and_its_correction_in_the_orthonormal_basis():
+    # seed 2 is one where the screened QP (rows the step cannot make active left out) solves it
+    data, H, g, c, J = _setup(2)
+    shifted = c + np.concatenate([1e-5 * np.ones(N_EQ), np.zeros(N_IN)])
+    qs, s = _solve(data, H, g, c, J, orthonormal=True, screening=True)
+    qf, f = _solve(data, H, g, c, J, orthonormal=False, screening=False)
+    assert qs._last_screen is not None and qs._eq_map is not None
+    assert np.allclose(s.d, f.d, atol=1e-7)
+    cs, cf = qs.solve_correction(shifted), qf.solve_correction(shifted)
+    assert np.allclose(cs.d, cf.d, atol=1e-7)
+    scale = 1.0 + np.abs(cf.y).max()
+    assert np.allclose(cs.y, cf.y, atol=1e-4 * scale)

@@ -28,10 +28,8 @@ SMALL = WalkingSettings(control_points=5, nodes_per_interval=2)
 
 @pytest.fixture(scope="module")
 def solved():
-    """Feasibility phase, then up to 40 iterations of effort minimisation (a reduced problem:
-    seconds).  40: the feasibility phase's initial trust radius (walking.solve.phase_settings)
-    costs this problem 36 iterations instead of 8."""
-    return predict_walking(GaitParameters(), SMALL, sqp_settings=SQPSettings(max_iterations=40), verbose=False)
+    """Feasibility phase, then 25 iterations of effort minimisation (a reduced problem: seconds)."""
+    return predict_walking(GaitParameters(), SMALL, sqp_settings=SQPSettings(max_iterations=25), verbose=False)
 
 
 @pytest.fixture(scope="module")
@@ -159,16 +157,3 @@ def test_contact_drift_is_zero_at_the_contact_nodes_and_reported_between(solved,
     name, t = between["speed_at"]
     assert name in problem.gait.mode_at(t).contacts
 
-
-def test_feasibility_phase_starts_with_the_walking_trust_radius():
-    from gaitkit.walking.solve import FEASIBILITY_TRUST_RADIUS, phase_settings
-
-    base = SQPSettings()
-    assert math.isinf(base.trust_radius_initial)
-    assert phase_settings(base, "feasibility").trust_radius_initial == FEASIBILITY_TRUST_RADIUS
-    assert phase_settings(base, "optimize") is base
-    # a radius the user gives, or no trust region at all, is left alone
-    given = SQPSettings(trust_radius_initial=0.25)
-    assert phase_settings(given, "feasibility") is given
-    off = SQPSettings(trust_region=False)
-    assert phase_settings(off, "feasibility") is off

@@ -395,6 +395,7 @@ class SubproblemSolver:
         reduce by 10 % is left to the fallbacks (elastic mode, infeasibility
         detection).  Returns the targets ``(b, l, u)``, or None when the QP keeps its own.
         """
+        self.targets_reason = ""
         data = self.data
         eq, ineq = data.eq, data.ineq
         parts, targets = [], []

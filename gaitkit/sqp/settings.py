@@ -245,8 +245,12 @@ class SQPSettings:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0 and math.isfinite(value)):
                 raise ValueError(f"SQPSettings.{name} must be a finite number >= 0, got {value!r}")
+        if isinstance(self.qp_max_inner_iterations, bool) or not isinstance(self.qp_max_inner_iterations, int) \
+                or self.qp_max_inner_iterations < 1:
+            raise ValueError("SQPSettings.qp_max_inner_iterations must be an integer >= 1, "
+                             f"got {self.qp_max_inner_iterations!r}")
         for name in ("max_iterations", "line_search_max_evaluations", "qp_max_iterations",
-                     "qp_max_inner_iterations", "elastic_max_slacks"):
+                     "elastic_max_slacks"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"SQPSettings.{name} must be an integer >= 0, got {value!r}")

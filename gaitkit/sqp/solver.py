@@ -264,7 +264,9 @@ class _SQP:
             if not step.elastic and self._slope(pt, step, v1) >= 0:
                 # Not a descent direction: the QP solution is only as accurate as ProxQP's
                 # tolerance, which matters close to a solution. Polish it once.
-                step = self.qps.solve(H, pt.g, pt.c, pt.jac, pt.x, cold=True, polish=True)
+                # Same relaxation as the step it replaces (the plain QP may be inconsistent).
+                step = self.qps.solve(H, pt.g, pt.c, pt.jac, pt.x, cold=True, polish=True,
+                                      relax=note.startswith(" r"))
                 qp_iters += step.iterations
                 self._update_penalty(pt, step, H, v1)
                 extra = " P"

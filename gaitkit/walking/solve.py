@@ -34,20 +34,6 @@ RESTARTABLE = ("max_iterations", "line_search_failure")
 #: normal walking, runs of 40-80 iterations with restarts converged where a single run of 200
 #: stalled at KKT 6e-3.
 WALKING_ITERATIONS_PER_RUN = 50
-#: Initial trust radius of the feasibility phase (control-point units: rad and m).  From q = 0
-#: the first QPs are far from consistent; with no radius the first elastic QP cannot leave out
-#: any row (2-5 s at the paper's size) and one in six perturbed starts stalled.  Measured on
-#: normal walking at 13 nodes, six starts each: no radius 1.5-21.8 s (one line-search
-#: failure), 1.0: 3.3-9.6 s (all converged), 0.3: one failure at 37.7 s, 3.0: two failures.
-FEASIBILITY_TRUST_RADIUS = 1.0
-
-
-def phase_settings(settings, phase: str):
-    """``settings`` for ``phase``: the feasibility phase starts at
-    :data:`FEASIBILITY_TRUST_RADIUS` unless ``settings`` give an initial radius."""
-    if phase == "feasibility" and settings.trust_region and math.isinf(settings.trust_radius_initial):
-        return settings.replace(trust_radius_initial=FEASIBILITY_TRUST_RADIUS)
-    return settings
 
 
 def _urdf_record(problem: WalkingProblem) -> dict:
@@ -65,8 +51,7 @@ def _run(problem, x0, solver: str, phase: str, sqp_settings, callback, verbose):
     if solver == "sqp":
         from ..sqp import SQPSettings, solve
 
-        settings = phase_settings(
-            sqp_settings or SQPSettings(verbose=verbose, max_iterations=WALKING_ITERATIONS_PER_RUN), phase)
+        settings = sqp_settings or SQPSettings(verbose=verbose, max_iterations=WALKING_ITERATIONS_PER_RUN)
         res = solve(problem, x0, settings, phase=phase, callback=callback)
         return {"x": np.asarray(res.x), "objective": float(problem.objective(res.x)), "success": bool(res.success),
                 "status": str(res.status), "message": str(res.message), "iterations": int(res.nit),
