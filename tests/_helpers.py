@@ -9,6 +9,8 @@ import numpy as np
 import pinocchio as pin
 
 from gaitkit.dofs import DOF_NAMES
+from gaitkit.sqp import FunctionProblem
+from gaitkit.sqp.problem import ProblemData
 from gaitkit.mirror import mirror_matrix
 from gaitkit.two_step import two_step
 from gaitkit.walking.output import sample_trajectory
@@ -73,3 +75,24 @@ def two_step_finite_differences(model, data, q, v, a, *, mode, loads, keys, eps=
         for key in keys:
             fd[key, var] = np.moveaxis(np.array(columns[key]), 0, -1)
     return two_step(model, data, q, v, a, mode=mode, loads=loads), fd
+
+
+def random_qp(seed: int, n: int, n_eq: int, n_in: int):
+    """A random QP layout for the QP-layer tests: ``n`` variables in [-1, 1], ``n_eq`` equality
+    rows at 0, ``n_in`` inequality rows in [-1, 1] (the second half one-sided, >= -1); a
+    positive definite ``H``, a gradient ``g`` and a Jacobian ``J``.  Returns
+    ``(rng, data, H, g, J)``, the generator left for the caller's further draws.  The problem's
+    functions are never called: the QP layer only reads the dimensions and bounds."""
+    rng = np.random.default_rng(seed)
+    lo = np.concatenate([np.zeros(n_eq), -np.ones(n_in)])
+    up = np.concatenate([np.zeros(n_eq), np.ones(n_in)])
+    up[n_eq + n_in // 2:] = np.inf
+    p = FunctionProblem(n, constraints=lambda x: np.zeros(lo.size),
+                        constraints_jacobian=lambda x: np.zeros((lo.size, n)),
+                        c_lower=lo, c_upper=up, x_lower=-np.ones(n), x_upper=np.ones(n))
+    data = ProblemData.from_problem(p)
+    M = rng.standard_normal((n, n))
+    H = M @ M.T / n + 0.1 * np.eye(n)
+    g = rng.standard_normal(n)
+    J = rng.standard_normal((lo.size, n))
+    return rng, data, H, g, J

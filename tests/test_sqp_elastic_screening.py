@@ -16,22 +16,13 @@ from gaitkit.sqp import FunctionProblem, SQPSettings
 from gaitkit.sqp.problem import ProblemData
 from gaitkit.sqp.qp import SubproblemSolver, _ElasticQP
 
+from _helpers import random_qp
+
 N, N_EQ, N_IN = 20, 4, 140
 
 
 def _setup(seed: int):
-    rng = np.random.default_rng(seed)
-    lo = np.concatenate([np.zeros(N_EQ), -np.ones(N_IN)])
-    up = np.concatenate([np.zeros(N_EQ), np.ones(N_IN)])
-    up[N_EQ + N_IN // 2:] = np.inf  # one-sided rows too
-    p = FunctionProblem(N, constraints=lambda x: np.zeros(lo.size),
-                        constraints_jacobian=lambda x: np.zeros((lo.size, N)),
-                        c_lower=lo, c_upper=up, x_lower=-np.ones(N), x_upper=np.ones(N))
-    data = ProblemData.from_problem(p)
-    A = rng.standard_normal((N, N))
-    H = A @ A.T / N + 0.1 * np.eye(N)
-    g = rng.standard_normal(N)
-    J = rng.standard_normal((lo.size, N))
+    rng, data, H, g, J = random_qp(seed, N, N_EQ, N_IN)
     # most rows far inside their bounds, a few near them, a few violated
     c = np.concatenate([0.05 * rng.standard_normal(N_EQ), rng.uniform(-0.6, 0.6, N_IN)])
     c[N_EQ:N_EQ + 6] = [1.2, -1.3, 0.99, -0.98, 1.05, -1.02]

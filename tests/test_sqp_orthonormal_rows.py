@@ -13,26 +13,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gaitkit.sqp import FunctionProblem, SQPSettings
-from gaitkit.sqp.problem import ProblemData
+from gaitkit.sqp import SQPSettings
 from gaitkit.sqp.qp import SubproblemSolver
+
+from _helpers import random_qp
 
 N, N_EQ, N_IN = 30, 8, 90
 
 
 def _setup(seed: int, near_dependence: float = 1e-4):
-    rng = np.random.default_rng(seed)
-    lo = np.concatenate([np.zeros(N_EQ), -np.ones(N_IN)])
-    up = np.concatenate([np.zeros(N_EQ), np.ones(N_IN)])
-    up[N_EQ + N_IN // 2:] = np.inf
-    p = FunctionProblem(N, constraints=lambda x: np.zeros(lo.size),
-                        constraints_jacobian=lambda x: np.zeros((lo.size, N)),
-                        c_lower=lo, c_upper=up, x_lower=-np.ones(N), x_upper=np.ones(N))
-    data = ProblemData.from_problem(p)
-    M = rng.standard_normal((N, N))
-    H = M @ M.T / N + 0.1 * np.eye(N)
-    g = rng.standard_normal(N)
-    J = rng.standard_normal((lo.size, N))
+    rng, data, H, g, J = random_qp(seed, N, N_EQ, N_IN)
     # pairs of nearly parallel equality rows (condition number ~ 1 / near_dependence)
     J[1:N_EQ:2] = J[0:N_EQ:2] + near_dependence * rng.standard_normal((N_EQ // 2, N))
     c = np.concatenate([1e-6 * rng.standard_normal(N_EQ), rng.uniform(-0.6, 0.6, N_IN)])

@@ -261,11 +261,13 @@ class SubproblemSolver:
     def relaxes(self, c: np.ndarray) -> bool:
         """Whether ``relax=True`` changes the QP at ``c`` (some row violated by no more than
         half the feasibility tolerance, see :meth:`_bounds`)."""
-        d = self.data
-        small = 0.5 * self.settings.tol_feasibility
-        rows = self._rows
-        dist = np.maximum(d.c_lower[rows] - c[rows], 0.0) + np.maximum(c[rows] - d.c_upper[rows], 0.0)
-        return bool(np.any((dist > 0) & (dist <= small)))
+        dist = self._row_distances(c)
+        return bool(np.any((dist > 0) & (dist <= 0.5 * self.settings.tol_feasibility)))
+
+    def _row_distances(self, c: np.ndarray) -> np.ndarray:
+        """Distance of each constraint row (``self._rows``) outside its bounds at ``c``."""
+        d, rows = self.data, self._rows
+        return np.maximum(d.c_lower[rows] - c[rows], 0.0) + np.maximum(c[rows] - d.c_upper[rows], 0.0)
 
     @property
     def warm_started(self) -> bool:
@@ -341,7 +343,7 @@ class SubproblemSolver:
         if not (sig.size and sig[-1] > 1e-10 * sig[0]):
             return A, b
         self._eq_map = (U, sig)
-        return Vt, (U.T @ b) / sig
+        return Vt, self._equality_rhs(b)
 
     def _equality_rhs(self, b):
         """``b`` in the row basis of the last :meth:`_orthonormal_rows` (for re-solves)."""
@@ -488,7 +490,6 @@ class SubproblemSolver:
         g = -(M.T @ r)
         lbn, ubn = np.maximum(lb, -limit), np.minimum(ub, limit)
         if C is None:
-            rows = np.zeros(0, int)
             Cs, ls, us = np.zeros((16, nvar)), np.full(16, -np.inf), np.full(16, np.inf)
         else:
             ok = (l <= 0) & (u >= 0)
@@ -499,9 +500,7 @@ class SubproblemSolver:
             rows = np.flatnonzero(ok & (slack <= reach))
             Cs, ls, us = _padded(C, lo_, hi_, rows, _bucket(rows.size))
         size = Cs.shape[0]
-        holder = self._normal_ls.get(size)
-        if holder is None:
-            holder = self._normal_ls[size] = _Holder(nvar, 0, size, self.settings)
+        holder = _sized_holder(self._normal_ls, nvar, 0, size, self.settings)
         res = holder.run(H, g, None, None, Cs, ls, us, lbn, ubn, cold=True)
         self.normal_ls_iterations += int(res.info.iter)
         if _STATUS.get(res.info.status) not in ("solved", "max_iter"):
@@ -541,9 +540,7 @@ class SubproblemSolver:
             size = _bucket(rows.size)
             if size >= n_in:
                 return None
-            holder = self._screened.get(size)
-            if holder is None:
-                holder = self._screened[size] = _Holder(self.data.n, self.data.eq.size, size, self.settings)
+            holder = _sized_holder(self._screened, self.data.n, self.data.eq.size, size, self.settings)
             res = holder.run(H, g, A, b, *_padded(C, l, u, rows, size), lb, ub, cold=True)
             total_iters += int(res.info.iter)
             dvec = np.clip(np.array(res.x[: self.data.n]), lb, ub)
@@ -652,10 +649,8 @@ class SubproblemSolver:
         mode = self.elastic_mode if mode is None else mode
         t0 = time.perf_counter()
         try:
-            data = self.data
             rows = self._rows
-            dist = (np.maximum(data.c_lower[rows] - c[rows], 0.0)
-                    + np.maximum(c[rows] - data.c_upper[rows], 0.0))
+            dist = self._row_distances(c)
             if mode == "l1":
                 slack_rows, capacity = rows, rows.size
             elif mode == "uniform":
@@ -693,6 +688,17 @@ def _padded(C: np.ndarray, l: np.ndarray, u: np.ndarray, rows: np.ndarray, size:
     ls, us = np.full(size, -np.inf), np.full(size, np.inf)
     Cs[:rows.size], ls[:rows.size], us[:rows.size] = C[rows], l[rows], u[rows]
     return Cs, ls, us
+
+
+def _sized_holder(cache: dict, n: int, n_eq: int, size: int, settings: SQPSettings,
+                  never_infeasible: bool = False) -> _Holder:
+    """The QP of ``size`` inequality rows in ``cache``, built on first use (one per size)."""
+    holder = cache.get(size)
+    if holder is None:
+        holder = cache[size] = _Holder(n, n_eq, size, settings)
+        if never_infeasible:
+            holder.qp.settings.eps_primal_inf = 1e-30
+    return holder
 
 
 def _bucket(k: int) -> int:
@@ -808,10 +814,8 @@ class _ElasticQP:
             size = _bucket(rows.size)
             if size >= nrow:
                 return None
-            holder = self._screened.get(size)
-            if holder is None:
-                holder = self._screened[size] = _Holder(self.nvar, 0, size, self._settings)
-                holder.qp.settings.eps_primal_inf = 1e-30
+            # always feasible, like the full elastic QP: never stop on ProxQP's infeasibility test
+            holder = _sized_holder(self._screened, self.nvar, 0, size, self._settings, never_infeasible=True)
             res = holder.run(self.H, self.g, None, None, *_padded(C, l, u, rows, size), self.lb, self.ub,
                              cold=True)
             self.last_iterations += int(res.info.iter)
