@@ -29,7 +29,8 @@ joints; gaitkit shares them out equally, so that the four joints together have T
 range (an assumption).  The ``gait`` preset freezes the middle two, so its trunk has half of
 it (flexion 37.5 deg, extension 15, bending +-12.5, rotation +-15).  Applying the whole range
 to each joint, as gaitkit did at first, let that trunk flex 150 deg, and effort-minimal walking
-then leaned forward by 10-35 deg on average (measured; see README).
+then leaned forward by 10-35 deg on average (measured on normal walking;
+scripts/bench_posture.py measures it now).
 """
 
 from __future__ import annotations
