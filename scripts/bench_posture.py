@@ -6,6 +6,11 @@ and from copies perturbed by 1e-9 (as ``bench_walk.py`` does; the SQP path is ch
 last bits) and prints, for each, the wall time, effort, convergence and the mean and peak
 forward spine bending over the stride (``gaitkit.plots.spine_bending_by_load``, the figure of
 the backpack study).  Run it single-threaded: ``OMP_NUM_THREADS=1 python scripts/bench_posture.py``.
+
+``--upright-restarts``: every solution that leans forward by more than 10 deg on average is
+solved again (both phases) from itself with the spine extension control points set to zero (an
+upright trunk, the rest of the posture kept), to tell a lean that the model prefers locally
+from one left over by the start.
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ import numpy as np
 from gaitkit.gait import GaitParameters
 from gaitkit.plots import spine_bending_by_load
 from gaitkit.results import save_result
+from gaitkit.dofs import DOF_NAMES
+from gaitkit.plots import SPINE_EXTENSIONS
 from gaitkit.walking.problem import WalkingProblem, WalkingSettings
 from gaitkit.walking.solve import predict_walking
 
@@ -34,11 +41,20 @@ def _perturbed(problem, x, k: int) -> np.ndarray:
     return np.clip(x + noise, problem.x_lower, problem.x_upper)
 
 
+def _upright(problem, x) -> np.ndarray:
+    """``x`` with the control points of the spine extension angles set to zero."""
+    P = problem.control_points(x).copy()
+    P[:, [DOF_NAMES.index(name) for name in SPINE_EXTENSIONS]] = 0.0
+    return np.clip(problem.reduce_x(P.reshape(-1)), problem.x_lower, problem.x_upper)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--starts", type=int, default=3, help="solves: from q = 0 and perturbed copies (default 3)")
     ap.add_argument("--control-points", type=int, default=6)
     ap.add_argument("--nodes-per-interval", type=int, default=2)
+    ap.add_argument("--upright-restarts", action="store_true",
+                    help="re-solve each solution leaning > 10 deg from itself with the spine set upright")
     args = ap.parse_args()
     if args.starts < 1:
         ap.error(f"--starts must be at least 1, got {args.starts}")
@@ -61,6 +77,13 @@ def main() -> None:
             print(f"start#{k}  wall {wall:6.1f} s  iterations {s['iterations']:4d}  objective {s['objective']:.4f}  "
                   f"success {s['success']}  spine bending mean {spine['mean_deg']:5.1f} deg, "
                   f"peak {spine['peak_deg']:5.1f} deg", flush=True)
+            if args.upright_restarts and spine["mean_deg"] > 10.0:
+                again = predict_walking(gait, settings, solver="sqp", x0=_upright(problem, res.arrays["x"]),
+                                        verbose=False)
+                up = spine_bending_by_load([save_result(again, Path(tmp) / f"upright{k}")])[0]
+                print(f"  from it, spine upright: objective {again.summary['objective']:.4f}  success "
+                      f"{again.summary['success']}  spine bending mean {up['mean_deg']:5.1f} deg, "
+                      f"peak {up['peak_deg']:5.1f} deg", flush=True)
     print(f"spine bending mean over starts: median {float(np.median(means)):.1f} deg "
           f"(min {min(means):.1f}, max {max(means):.1f})")
 

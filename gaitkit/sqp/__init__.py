@@ -10,7 +10,7 @@ SQPSettings, settings_from_options : options
 SQPResult, IterationRecord, Status : outputs
 
 Method summary: QP Hessian ``2 J_r^T J_r + B`` (Gauss-Newton plus a structured,
-Powell-damped BFGS correction) or a damped-BFGS ``B``; l1 merit with Armijo
+BFGS correction kept positive definite) or a damped-BFGS ``B``; l1 merit with Armijo
 backtracking and a second-order correction; an elastic QP when the
 linearisation is inconsistent (SNOPT-style l1 slacks on every row for small
 ``m``, else on the most violated rows plus one uniform relaxation for the rest).

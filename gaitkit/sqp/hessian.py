@@ -5,18 +5,26 @@ The QP Hessian is ``H = base(x) + B + delta I``:
 * ``base`` is the exactly known part: ``2 J_r^T J_r`` (Gauss-Newton, when the
   objective is a sum of squares), ``sigma I`` (feasibility phase: proximal term
   replacing the objective) or 0 (pure quasi-Newton);
-* ``B`` is a Powell-damped BFGS approximation of the rest of the Lagrangian
-  Hessian, updated with the structured secant
-  ``y# = grad_x L(x+, y) - grad_x L(x, y) - (exact part)``; for Gauss-Newton that
-  is ``2 (J_r+ - J_r)^T r+ + (J+ - J)^T y`` (Dennis, Gay & Welsch 1981). Powell
-  damping keeps ``B`` positive definite, so ``H`` is too. When ``B`` is only a
-  correction (Gauss-Newton or proximal base) it starts at ``1e-4 I`` (no
-  Shanno-Phua scaling, which would bias every direction) and an update with
-  ``s^T y# <= 0`` is skipped: damping it would multiply ``B``'s curvature along
-  ``B s`` by ~1/damping at every step of persistent negative curvature (measured:
-  ``||B||`` grew 1e13-fold and ProxQP stalled on the ill-conditioned QPs). The
-  pure quasi-Newton ``B`` starts at ``I``, Shanno-Phua-scaled at the first update.
-  ``B`` is reset when its diagonal spreads by more than 1e12;
+* ``B`` is a BFGS approximation of the rest of the Lagrangian Hessian, updated with
+  the structured secant ``y# = grad_x L(x+, y) - grad_x L(x, y) - (exact part)``; for
+  Gauss-Newton that is ``2 (J_r+ - J_r)^T r+ + (J+ - J)^T y`` (Dennis, Gay & Welsch
+  1981).
+* When ``B`` is only a correction (Gauss-Newton or proximal base) it starts at
+  ``b0 I`` with ``b0 = 1e-4`` (no Shanno-Phua scaling, which would bias every
+  direction) and each update keeps it positive definite without Powell damping:
+  with ``s^T y# > b0 s^T s`` the plain BFGS update; otherwise (the correction's
+  curvature along ``s`` is negative or negligible: the exact part already has
+  all of it) the update with ``y# = b0 s``, which sets ``B``'s curvature along
+  ``s`` back to the floor ``b0``.  The earlier rules both measured worse on the
+  walking problem: skipping such updates left ``B`` with curvature it had picked
+  up earlier that the Lagrangian no longer has (steps too short, a linearly
+  converging tail: KKT 8.6e-3 -> 1e-3 over 150 full steps at the paper's size),
+  and Powell damping (``s^T y# >= 0.2 s^T B s``) lowers ``B`` along ``s`` by at
+  most a factor 5 per step; damping ``s^T y# <= 0`` even inflates ``B`` along
+  ``B s`` (``||B||`` grew 1e13-fold).  The pure quasi-Newton ``B`` (no exact
+  part) starts at ``I``, Shanno-Phua-scaled at the first update, and is
+  Powell-damped (threshold ``damping``).  ``B`` is reset when its diagonal
+  spreads by more than 1e12;
 * ``delta = hessian_regularization * max(1, max|diag|)``.
 """
 
@@ -41,7 +49,7 @@ class HessianModel:
     base : {"gauss-newton", "proximal", "none"}
         Exactly known part, see module docstring.
     damping : float
-        Powell damping threshold (0.2 classically).
+        Powell damping threshold (0.2 classically) of the pure quasi-Newton ``B``.
     regularization : float
         Relative diagonal shift ``delta``.
     proximal : float
@@ -56,7 +64,7 @@ class HessianModel:
         self.damping, self.regularization, self.proximal = damping, regularization, proximal
         self.n_updates = 0
         self.n_damped = 0
-        self.n_skipped = 0
+        self.n_floored = 0
         self.reset()
 
     def reset(self) -> None:
@@ -87,7 +95,7 @@ class HessianModel:
         return h
 
     def update(self, old: Point, new: Point, y: np.ndarray) -> None:
-        """Damped BFGS update of ``B`` with the step ``new.x - old.x``.
+        """BFGS update of ``B`` with the step ``new.x - old.x`` (see the module docstring).
 
         Parameters
         ----------
@@ -122,13 +130,15 @@ class HessianModel:
         if sbs <= 0 or not np.isfinite(sbs):
             self.reset()
             return
-        if self.base != "none" and sy <= 0:
-            # B is only a correction to an exact positive part: negative curvature along s
-            # is left to that part. Damping here would inflate B along B s by ~1/damping
-            # per step (exponential growth under persistent negative curvature).
-            self.n_skipped += 1
-            return
-        if sy < self.damping * sbs:
+        if self.base != "none":
+            if sy <= self._b0 * ss:
+                # The correction's curvature along s is negative or negligible: the exact part
+                # has all of it.  Update with y# = b0 s, which returns B's curvature along s to
+                # the floor b0 (skipping would keep curvature the Lagrangian no longer has).
+                sec = self._b0 * s
+                sy = self._b0 * ss
+                self.n_floored += 1
+        elif sy < self.damping * sbs:
             theta = (1.0 - self.damping) * sbs / (sbs - sy)
             sec = theta * sec + (1.0 - theta) * bs
             sy = float(s @ sec)

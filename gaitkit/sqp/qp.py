@@ -154,7 +154,19 @@ class _Holder:
         self.initialised = False
         self.warm = False
 
-    def run(self, H, g, A, b, C, l, u, lb, ub, cold: bool = False):
+    def run(self, H, g, A, b, C, l, u, lb, ub, cold: bool = False, feasible: bool = False):
+        """Solve; ``feasible``: the QP is known to be consistent, so a primal-infeasibility
+        verdict of ProxQP would be a false positive and is switched off for this solve."""
+        qp = self.qp
+        inf_tol = qp.settings.eps_primal_inf
+        if feasible:
+            qp.settings.eps_primal_inf = 1e-30
+        try:
+            return self._run(H, g, A, b, C, l, u, lb, ub, cold)
+        finally:
+            qp.settings.eps_primal_inf = inf_tol
+
+    def _run(self, H, g, A, b, C, l, u, lb, ub, cold):
         qp = self.qp
         if cold:
             qp.settings.initial_guess = _IG.EQUALITY_CONSTRAINED_INITIAL_GUESS
@@ -308,7 +320,8 @@ class SubproblemSolver:
                 b, l, u = targets
             Aq, bq = self._orthonormal_rows(A, b)
             if self._screening and not polish:
-                screened = self._solve_screened(H, g, Aq, bq, C, l, u, lb, ub, c, J)
+                screened = self._solve_screened(H, g, Aq, bq, C, l, u, lb, ub, c, J,
+                                                feasible=targets is not None)
                 if screened is not None:
                     self._last = (c, J, x, lb, ub)
                     return self._with_targets(screened, A, C, targets, extra)
@@ -316,7 +329,8 @@ class SubproblemSolver:
             if polish:
                 settings.eps_abs = max(1e-3 * self.settings.qp_eps_abs, 1e-14)
             try:
-                res = self._normal.run(H, g, Aq, bq, C, l, u, lb, ub, cold=cold)
+                res = self._normal.run(H, g, Aq, bq, C, l, u, lb, ub, cold=cold,
+                                       feasible=targets is not None)
             finally:
                 settings.eps_abs = self.settings.qp_eps_abs
             self._last = (c, J, x, lb, ub)
@@ -392,7 +406,11 @@ class SubproblemSolver:
         more, ``SQPSettings.normal_step_qp``).  The QP then asks
         ``A d = A n`` instead of ``b`` and lets a violated inequality row stop at
         ``C n``: ``d = n`` is feasible, so the QP is consistent, no row is asked to
-        get worse, and the linearised violation falls as far as the box allows.
+        get worse, and the linearised violation falls as far as the box allows.  ProxQP's
+        primal-infeasibility test is therefore switched off for that QP: it misfired on such
+        QPs (a start 1e-9 from q = 0 at the paper's size: "infeasible" at a primal residual
+        of 1.8e-5, then a non-converging elastic QP and a failed feasibility phase; without
+        the test the QP solved in 92 iterations and the phase converged).
         A large violation (over 10 feasibility tolerances) that the box cannot
         reduce by 10 % is left to the fallbacks (elastic mode, infeasibility
         detection).  Returns the targets ``(b, l, u)``, or None when the QP keeps its own.
@@ -513,7 +531,7 @@ class SubproblemSolver:
                 return None
         return n
 
-    def _solve_screened(self, H, g, A, b, C, l, u, lb, ub, c, J) -> QPStep | None:
+    def _solve_screened(self, H, g, A, b, C, l, u, lb, ub, c, J, feasible: bool = False) -> QPStep | None:
         """The normal QP on the inequality rows that can become active, verified on all rows.
 
         A row whose linearised slack at ``d = 0`` exceeds what the step can change it by is
@@ -541,7 +559,8 @@ class SubproblemSolver:
             if size >= n_in:
                 return None
             holder = _sized_holder(self._screened, self.data.n, self.data.eq.size, size, self.settings)
-            res = holder.run(H, g, A, b, *_padded(C, l, u, rows, size), lb, ub, cold=True)
+            res = holder.run(H, g, A, b, *_padded(C, l, u, rows, size), lb, ub, cold=True,
+                             feasible=feasible)
             total_iters += int(res.info.iter)
             dvec = np.clip(np.array(res.x[: self.data.n]), lb, ub)
             lin = C @ dvec
@@ -777,7 +796,12 @@ class _ElasticQP:
         nrow = C.shape[0]
         screened = self._solve_screened(lb, ub) if self.screening else None
         if screened is None:
-            res = self.holder.run(self.H, self.g, None, None, C, self.l, self.u, self.lb, self.ub)
+            # Cold: warm-started from the previous elastic solution (a QP of an earlier
+            # iterate) ProxQP ran to its limit with a primal residual of 40 on this always
+            # feasible QP (the feasibility phase 1e-9 from q = 0, paper's size); cold it
+            # solved in 238 iterations.
+            res = self.holder.run(self.H, self.g, None, None, C, self.l, self.u, self.lb, self.ub,
+                                  cold=True)
             zr = np.array(res.z[:nrow])
             z = np.array(res.z[nrow:nrow + n])
             self.last_iterations = int(res.info.iter)

@@ -47,19 +47,21 @@ class SQPSettings:
         Maximum number of SQP (major) iterations, i.e. accepted steps.
     hessian : {"auto", "gauss-newton", "bfgs"}, default "auto"
         ``"gauss-newton"``: ``H = 2 J_r^T J_r + B`` where ``J_r`` is the
-        Jacobian of the objective residual and ``B`` a Powell-damped BFGS
+        Jacobian of the objective residual and ``B`` a positive definite BFGS
         approximation of the remaining Lagrangian curvature (constraint
         curvature plus second-order residual terms, structured secant of
-        Dennis, Gay & Welsch; updates with negative curvature are skipped, see
-        :mod:`gaitkit.sqp.hessian`). Needs ``objective_residual`` or a residual
+        Dennis, Gay & Welsch; along a step where that curvature is negative
+        ``B`` returns to its floor, see :mod:`gaitkit.sqp.hessian`). Needs ``objective_residual`` or a residual
         in ``evaluate``. ``"bfgs"``: ``H = B``, a Powell-damped BFGS approximation
         of the full Lagrangian Hessian. ``"auto"`` picks Gauss-Newton when the
         problem exposes a residual, else BFGS.
     hessian_regularization : float, default 1e-8
         ``H + delta * max(1, max|diag H|) * I`` is passed to the QP.
     bfgs_damping : float, default 0.2
-        Powell damping threshold: the secant vector is blended with ``B s``
-        so that ``s^T y >= bfgs_damping * s^T B s``.
+        Powell damping threshold of the pure BFGS Hessian (``hessian="bfgs"``):
+        the secant vector is blended with ``B s`` so that
+        ``s^T y >= bfgs_damping * s^T B s``.  The Gauss-Newton correction is not
+        damped (see :mod:`gaitkit.sqp.hessian`).
     line_search_armijo : float, default 1e-4
         Armijo constant ``eta`` of the merit decrease test
         ``phi(x + a d) <= phi(x) + eta * a * D``.
@@ -129,7 +131,9 @@ class SQPSettings:
         PrimalLDLT when ``m >> n``, which measured 6-9x slower than
         PrimalDualLDLT on walking-sized QPs (n=330, m=1036).
     qp_warm_start : {"previous-reset", "previous", "none"}, default "previous-reset"
-        Initial guess of each ProxQP solve after the first:
+        Initial guess of each normal-QP solve after the first (screened and elastic
+        QPs are always solved cold: warm-started from an earlier iterate's elastic
+        solution ProxQP failed to converge on an always-feasible elastic QP):
         ``"previous-reset"`` = ``COLD_START_WITH_PREVIOUS_RESULT`` (previous
         primal-dual solution, ProxQP's proximal/penalty parameters reset),
         ``"previous"`` = ``WARM_START_WITH_PREVIOUS_RESULT`` (also keeps those

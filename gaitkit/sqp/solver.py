@@ -54,8 +54,8 @@ __all__ = ["solve", "solve_two_phase", "PHASES"]
 #: Accepted values of the ``phase`` argument.
 PHASES = ("optimize", "feasibility")
 
-_HESSIAN_NAMES = {"gauss-newton": "Gauss-Newton 2 J_r^T J_r + damped BFGS",
-                  "none": "damped BFGS", "proximal": "proximal sigma I + damped BFGS"}
+_HESSIAN_NAMES = {"gauss-newton": "Gauss-Newton 2 J_r^T J_r + BFGS correction",
+                  "none": "damped BFGS", "proximal": "proximal sigma I + BFGS correction"}
 _KAPPA = 0.1     # fraction of the l1 decrease the model rule for mu demands (N&W 18.36)
 
 

@@ -29,11 +29,13 @@ log = logging.getLogger("gaitkit.walking")
 
 SOLVERS = ("sqp", "slsqp", "trust-constr")
 RESTARTABLE = ("max_iterations", "line_search_failure")
-#: SQP iterations per run before a restart from the best iterate (walking default).  The
-#: quasi-Newton part of the Hessian and the trust region go stale on this problem: measured on
-#: normal walking, runs of 40-80 iterations with restarts converged where a single run of 200
-#: stalled at KKT 6e-3.
-WALKING_ITERATIONS_PER_RUN = 50
+#: SQP iterations per run before a restart from the best iterate (walking default).  With the
+#: quasi-Newton correction that skipped negative curvature, B went stale and runs of 50 with
+#: restarts converged where a single run of 200 stalled at KKT 6e-3; with the floor update
+#: (:mod:`gaitkit.sqp.hessian`) longer runs are better: effort phase at the paper's size from
+#: one feasible point, four starts, median 20.3 s with runs of 50, 15.0 s with 100, 14.2 s
+#: with 200 (default grid: 8.6 / 8.9 s).
+WALKING_ITERATIONS_PER_RUN = 100
 
 
 def _urdf_record(problem: WalkingProblem) -> dict:

@@ -1,0 +1,73 @@
+"""How ProxQP is started and stopped in the QP layer (gaitkit.sqp.qp): QPs known to be
+consistent never stop on ProxQP's infeasibility test, and elastic QPs are solved cold."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gaitkit.sqp import SQPSettings
+from gaitkit.sqp.qp import SubproblemSolver, _Holder
+
+from _helpers import random_qp
+
+
+def _contradictory_qp(n=6):
+    """x_0 = 1 and x_0 = -1: primal infeasible (equality rows: ProxQP 0.8 detects inconsistent
+    equalities, not inconsistent inequalities)."""
+    A = np.zeros((2, n))
+    A[:, 0] = 1.0
+    return np.eye(n), np.zeros(n), A, np.array([1.0, -1.0])
+
+
+def test_feasible_flag_switches_off_the_infeasibility_verdict_for_one_solve_only():
+    n = 6
+    H, g, A, b = _contradictory_qp(n)
+    holder = _Holder(n, 2, 0, SQPSettings(qp_max_iterations=20))
+    box = (np.full(n, -10.0), np.full(n, 10.0))
+    none = (None, None, None)
+    plain = holder.run(H, g, A, b, *none, *box, cold=True)
+    assert "PRIMAL_INFEASIBLE" in str(plain.info.status)
+    default_tol = holder.qp.settings.eps_primal_inf
+    told = holder.run(H, g, A, b, *none, *box, cold=True, feasible=True)
+    assert "PRIMAL_INFEASIBLE" not in str(told.info.status)      # ran on instead
+    assert holder.qp.settings.eps_primal_inf == default_tol        # restored afterwards
+    again = holder.run(H, g, A, b, *none, *box, cold=True)
+    assert "PRIMAL_INFEASIBLE" in str(again.info.status)
+
+
+def test_composite_target_qps_are_run_as_known_feasible(monkeypatch):
+    """The normal QP with composite-step targets is consistent by construction (d = n meets
+    it), so the QP layer passes feasible=True; without targets it does not."""
+    rng, data, H, g, J = random_qp(3, 20, 4, 60)
+    c = np.concatenate([rng.uniform(-2.0, 2.0, 4), rng.uniform(-0.5, 0.5, 60)])   # eq rows violated
+    flags = []
+    original = _Holder.run
+
+    def spy(self, *args, **kwargs):
+        flags.append(bool(kwargs.get("feasible", False)))
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(_Holder, "run", spy)
+    qps = SubproblemSolver(data, SQPSettings(qp_screening=False))
+    qps.radius = 0.05                 # cuts the least-squares correction: targets
+    step = qps.solve(H, g, c, J, np.zeros(20))
+    assert step.target_max is not None and flags[-1] is True
+    flags.clear()
+    qps.radius = np.inf               # nothing cut: the QP keeps its own right-hand sides
+    step = qps.solve(H, g, c, J, np.zeros(20))
+    assert step.target_max is None and flags == [False]
+
+
+def test_elastic_qps_are_solved_cold():
+    rng, data, H, g, J = random_qp(4, 20, 4, 60)
+    c = np.concatenate([rng.uniform(-2.0, 2.0, 4), rng.uniform(-1.5, 1.5, 60)])
+    qps = SubproblemSolver(data, SQPSettings(qp_screening=False))
+    steps = []
+    for k in range(2):
+        steps.append(qps.solve_elastic(H, g, c * (1.0 + 0.1 * k), J, np.zeros(20), rho=10.0, mode="l1"))
+        holder = next(iter(qps._elastic.values())).holder
+        assert holder.initialised and not holder.warm
+    fresh = SubproblemSolver(data, SQPSettings(qp_screening=False)).solve_elastic(
+        H, g, c * 1.1, J, np.zeros(20), rho=10.0, mode="l1")
+    np.testing.assert_allclose(steps[1].d, fresh.d, atol=1e-7)
+    assert steps[1].iterations == fresh.iterations      # a cold start: the same solve
