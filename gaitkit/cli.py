@@ -207,7 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--view", action="store_true", help="show the skeleton in meshcat in the browser")
     p.set_defaults(func=_cmd_model)
 
-    from .walking.solve import SOLVERS
+    from .walking.solve import SOLVERS, WALKING_ITERATIONS_PER_RUN
 
     w = sub.add_parser("walk", help="predict one symmetric walking step and write a result directory")
     w.add_argument("--speed", type=_positive_float("--speed"), default=1.2, help="walking speed V in m/s (default %(default)s)")
@@ -228,7 +228,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="independent solves from perturbed starts; the converged one with the lowest "
                         "effort is kept (default %(default)s)")
     w.add_argument("--max-iterations", type=int, default=None,
-                   help="SQP iterations per run before a restart from the best iterate (default 50; up to 6 restarts)")
+                   help="SQP iterations per run before a restart from the best iterate (default "
+                        f"{WALKING_ITERATIONS_PER_RUN}; up to 6 restarts)")
     w.add_argument("--backpack", default=None, help="backpack load, e.g. 20lb or 9kg (default none)")
     w.add_argument("--backpack-model", choices=("point", "rigid"), default="point",
                    help="point force (the paper) or rigid mass on the thorax (default %(default)s)")

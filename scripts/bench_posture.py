@@ -8,9 +8,9 @@ forward spine bending over the stride (``gaitkit.plots.spine_bending_by_load``, 
 the backpack study).  Run it single-threaded: ``OMP_NUM_THREADS=1 python scripts/bench_posture.py``.
 
 ``--upright-restarts``: every solution that leans forward by more than 10 deg on average is
-solved again (both phases) from itself with the spine extension control points set to zero (an
-upright trunk, the rest of the posture kept), to tell a lean that the model prefers locally
-from one left over by the start.
+solved again (both phases) from itself with the spine extension control points set to zero (the
+trunk upright relative to the pelvis, the rest of the posture kept), to tell a lean that the
+model prefers locally from one left over by the start.
 """
 
 from __future__ import annotations
@@ -42,7 +42,8 @@ def _perturbed(problem, x, k: int) -> np.ndarray:
 
 
 def _upright(problem, x) -> np.ndarray:
-    """``x`` with the control points of the spine extension angles set to zero."""
+    """``x`` with the spine extension control points set to zero: the trunk upright relative to
+    the pelvis (pelvis tilt kept); only the two free spine joints change (the others are frozen at 0)."""
     P = problem.control_points(x).copy()
     P[:, [DOF_NAMES.index(name) for name in SPINE_EXTENSIONS]] = 0.0
     return np.clip(problem.reduce_x(P.reshape(-1)), problem.x_lower, problem.x_upper)

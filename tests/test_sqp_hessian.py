@@ -44,6 +44,51 @@ def test_positive_correction_curvature_is_a_plain_bfgs_update():
     assert np.linalg.eigvalsh(model.B).min() > 0
 
 
+def test_weak_positive_curvature_is_no_longer_damped():
+    """b0 s^T s < s^T y# < 0.2 s^T B s: the regime Powell damping used to blend; now the plain
+    update, so B's curvature along s drops to s^T y# at once (damping: at most 5x per step)."""
+    rng = np.random.default_rng(6)
+    model = HessianModel(N, "gauss-newton")
+    s = rng.standard_normal(N)
+    old, new, y, _ = _pair(rng, s, +1.0)
+    model.update(old, new, y)
+    sbs = s @ model.B @ s
+    k = 0.01 * sbs / (s @ s)                      # weak, still above the floor b0
+    assert k > model._b0
+    jac0 = rng.standard_normal((M, N))
+    y = np.ones(M)
+    target = k * s
+    jr, r = rng.standard_normal((P, N)), rng.standard_normal(P)
+    x0 = rng.standard_normal(N)
+    model.update(_point(x0, jac0, jr, r), _point(x0 + s, jac0 + np.outer(y, target) / (y @ y), jr, r), y)
+    assert model.n_damped == 0 and model.n_floored == 0
+    assert s @ model.B @ s == pytest.approx(0.01 * sbs, rel=1e-8)
+    np.testing.assert_allclose(model.B @ s, target, rtol=1e-8, atol=1e-14)
+
+
+def test_secants_nearly_orthogonal_to_the_step_keep_b_positive_definite():
+    """A secant with s^T y# barely above the floor but a large part orthogonal to s adds an
+    eigenvalue ~|y#|^2 / s^T y# and can leave B indefinite by rounding; the angle test floors the
+    worst of them and the Cholesky test resets B, so the QP Hessian stays definite."""
+    rng = np.random.default_rng(7)
+    model = HessianModel(N, "gauss-newton")
+    for _ in range(300):
+        s = rng.standard_normal(N)
+        ortho = rng.standard_normal(N)
+        ortho -= (ortho @ s) / (s @ s) * s
+        target = 10 ** rng.uniform(2, 6) * ortho + 2.0 * model._b0 * s   # s^T y# = 2 b0 s^T s, |y#| huge
+        jac0 = rng.standard_normal((M, N))
+        y = np.ones(M)
+        jr, r = rng.standard_normal((P, N)), rng.standard_normal(P)
+        x0 = rng.standard_normal(N)
+        model.update(_point(x0, jac0, jr, r), _point(x0 + s, jac0 + np.outer(y, target) / (y @ y), jr, r), y)
+        w = np.linalg.eigvalsh(model.B)
+        assert w.min() >= -1e-12 * w.max()                  # semidefinite up to rounding
+        h = model.matrix(_point(x0, None, jr, r))
+        assert np.linalg.eigvalsh(h).min() > 0               # the QP Hessian stays definite
+    assert model.n_floored > 0
+
+
 def test_negative_correction_curvature_returns_b_to_its_floor_along_the_step():
     rng = np.random.default_rng(1)
     model = HessianModel(N, "gauss-newton")
@@ -60,8 +105,8 @@ def test_negative_correction_curvature_returns_b_to_its_floor_along_the_step():
 
 def test_persistent_negative_curvature_never_inflates_b():
     """The Powell-damped update of s^T y <= 0 inflated B along B s step after step (measured
-    1e13-fold on the walking problem); the floor update cannot raise the largest eigenvalue by
-    more than b0 per step."""
+    1e13-fold on the walking problem); the floor update replaces B's eigenvalue along s by b0,
+    so the largest eigenvalue never grows beyond max(largest, b0)."""
     rng = np.random.default_rng(2)
     model = HessianModel(N, "gauss-newton")
     for _ in range(3):                              # some positive curvature first
@@ -73,9 +118,8 @@ def test_persistent_negative_curvature_never_inflates_b():
         model.update(*_pair(rng, s, -1.0)[:3])
         w = np.linalg.eigvalsh(model.B)
         assert w.min() > 0
-        assert w.max() <= top + (k + 1) * model._b0 + 1e-12
+        assert w.max() <= max(top, model._b0) * (1 + 1e-10)   # one eigenvalue replaced by b0
     assert model.n_floored == 200
-    assert np.linalg.eigvalsh(model.B).max() <= top + 200 * model._b0 + 1e-12
 
 
 def test_proximal_base_uses_the_same_floor():

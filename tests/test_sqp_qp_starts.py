@@ -4,6 +4,7 @@ consistent never stop on ProxQP's infeasibility test, and elastic QPs are solved
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from gaitkit.sqp import SQPSettings
 from gaitkit.sqp.qp import SubproblemSolver, _Holder
@@ -29,17 +30,36 @@ def test_feasible_flag_switches_off_the_infeasibility_verdict_for_one_solve_only
     assert "PRIMAL_INFEASIBLE" in str(plain.info.status)
     default_tol = holder.qp.settings.eps_primal_inf
     told = holder.run(H, g, A, b, *none, *box, cold=True, feasible=True)
-    assert "PRIMAL_INFEASIBLE" not in str(told.info.status)      # ran on instead
+    assert "MAX_ITER_REACHED" in str(told.info.status)           # ran on to its limit instead
     assert holder.qp.settings.eps_primal_inf == default_tol        # restored afterwards
     again = holder.run(H, g, A, b, *none, *box, cold=True)
     assert "PRIMAL_INFEASIBLE" in str(again.info.status)
 
 
-def test_composite_target_qps_are_run_as_known_feasible(monkeypatch):
+def test_infeasibility_tolerance_is_restored_when_the_solve_raises(monkeypatch):
+    n = 6
+    H, g, A, b = _contradictory_qp(n)
+    holder = _Holder(n, 2, 0, SQPSettings())
+    default_tol = holder.qp.settings.eps_primal_inf
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(holder, "_run", boom)
+    try:
+        holder.run(H, g, A, b, None, None, None, np.full(n, -1.0), np.full(n, 1.0), feasible=True)
+    except KeyboardInterrupt:
+        pass
+    assert holder.qp.settings.eps_primal_inf == default_tol
+
+
+@pytest.mark.parametrize("screening", [False, True])
+def test_composite_target_qps_are_run_as_known_feasible(monkeypatch, screening):
     """The normal QP with composite-step targets is consistent by construction (d = n meets
-    it), so the QP layer passes feasible=True; without targets it does not."""
-    rng, data, H, g, J = random_qp(3, 20, 4, 60)
-    c = np.concatenate([rng.uniform(-2.0, 2.0, 4), rng.uniform(-0.5, 0.5, 60)])   # eq rows violated
+    it), so the QP layer passes feasible=True (full and screened QP); without targets it does
+    not."""
+    rng, data, H, g, J = random_qp(3, 20, 4, 140)       # >= 64 rows: screening applies
+    c = np.concatenate([rng.uniform(-2.0, 2.0, 4), rng.uniform(-0.5, 0.5, 140)])   # eq rows violated
     flags = []
     original = _Holder.run
 
@@ -48,14 +68,24 @@ def test_composite_target_qps_are_run_as_known_feasible(monkeypatch):
         return original(self, *args, **kwargs)
 
     monkeypatch.setattr(_Holder, "run", spy)
-    qps = SubproblemSolver(data, SQPSettings(qp_screening=False))
+    screened = []
+    original_screened = SubproblemSolver._solve_screened
+
+    def spy_screened(self, *args, **kwargs):
+        out = original_screened(self, *args, **kwargs)
+        screened.append(out is not None)
+        return out
+
+    monkeypatch.setattr(SubproblemSolver, "_solve_screened", spy_screened)
+    qps = SubproblemSolver(data, SQPSettings(qp_screening=screening))
     qps.radius = 0.05                 # cuts the least-squares correction: targets
     step = qps.solve(H, g, c, J, np.zeros(20))
     assert step.target_max is not None and flags[-1] is True
+    assert screened == ([True] if screening else [])     # the screened QP gave this step
     flags.clear()
     qps.radius = np.inf               # nothing cut: the QP keeps its own right-hand sides
     step = qps.solve(H, g, c, J, np.zeros(20))
-    assert step.target_max is None and flags == [False]
+    assert step.target_max is None and flags and not any(flags)
 
 
 def test_elastic_qps_are_solved_cold():

@@ -12,7 +12,8 @@ The QP Hessian is ``H = base(x) + B + delta I``:
 * When ``B`` is only a correction (Gauss-Newton or proximal base) it starts at
   ``b0 I`` with ``b0 = 1e-4`` (no Shanno-Phua scaling, which would bias every
   direction) and each update keeps it positive definite without Powell damping:
-  with ``s^T y# > b0 s^T s`` the plain BFGS update; otherwise (the correction's
+  with ``s^T y# > b0 s^T s`` and ``s^T y# > 1e-8 |s| |y#|`` the plain BFGS
+  update; otherwise (the correction's
   curvature along ``s`` is negative or negligible: the exact part already has
   all of it) the update with ``y# = b0 s``, which sets ``B``'s curvature along
   ``s`` back to the floor ``b0``.  The earlier rules both measured worse on the
@@ -21,14 +22,18 @@ The QP Hessian is ``H = base(x) + B + delta I``:
   converging tail: KKT 8.6e-3 -> 1e-3 over 150 full steps at the paper's size),
   and Powell damping (``s^T y# >= 0.2 s^T B s``) lowers ``B`` along ``s`` by at
   most a factor 5 per step; damping ``s^T y# <= 0`` even inflates ``B`` along
-  ``B s`` (``||B||`` grew 1e13-fold).  The pure quasi-Newton ``B`` (no exact
+  ``B s`` (``||B||`` grew 1e13-fold).  The angle test keeps an update with a secant
+  nearly orthogonal to ``s`` (eigenvalue ``~|y#|^2 / s^T y#``) from making ``B``
+  indefinite by rounding; a Cholesky test after each update resets ``B`` if it did.  The pure quasi-Newton ``B`` (no exact
   part) starts at ``I``, Shanno-Phua-scaled at the first update, and is
-  Powell-damped (threshold ``damping``).  ``B`` is reset when its diagonal
-  spreads by more than 1e12;
+  Powell-damped (threshold ``damping``).  ``B`` is reset when it is not
+  numerically positive definite (Cholesky) or its diagonal spreads by more than 1e12;
 * ``delta = hessian_regularization * max(1, max|diag|)``.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -131,7 +136,7 @@ class HessianModel:
             self.reset()
             return
         if self.base != "none":
-            if sy <= self._b0 * ss:
+            if sy <= self._b0 * ss or sy <= 1e-8 * math.sqrt(ss * float(sec @ sec)):
                 # The correction's curvature along s is negative or negligible: the exact part
                 # has all of it.  Update with y# = b0 s, which returns B's curvature along s to
                 # the floor b0 (skipping would keep curvature the Lagrangian no longer has).
@@ -148,4 +153,9 @@ class HessianModel:
         self.n_updates += 1
         diag = self.B.diagonal()
         if not (diag.min() > 0 and diag.max() <= _MAX_DIAG_RATIO * diag.min()):
-            self.reset()    # ill-conditioned beyond use (or lost definiteness by rounding)
+            self.reset()    # ill-conditioned beyond use
+            return
+        try:
+            np.linalg.cholesky(self.B)
+        except np.linalg.LinAlgError:
+            self.reset()    # lost definiteness by rounding

@@ -709,14 +709,11 @@ def _padded(C: np.ndarray, l: np.ndarray, u: np.ndarray, rows: np.ndarray, size:
     return Cs, ls, us
 
 
-def _sized_holder(cache: dict, n: int, n_eq: int, size: int, settings: SQPSettings,
-                  never_infeasible: bool = False) -> _Holder:
+def _sized_holder(cache: dict, n: int, n_eq: int, size: int, settings: SQPSettings) -> _Holder:
     """The QP of ``size`` inequality rows in ``cache``, built on first use (one per size)."""
     holder = cache.get(size)
     if holder is None:
         holder = cache[size] = _Holder(n, n_eq, size, settings)
-        if never_infeasible:
-            holder.qp.settings.eps_primal_inf = 1e-30
     return holder
 
 
@@ -756,8 +753,6 @@ class _ElasticQP:
         #: screen out rows the step box cannot make active (:meth:`_solve_screened`)
         self.screening = settings.qp_screening and nl + nu >= 64
         self._screened: dict[int, _Holder] = {}
-        # ProxQP may flag this always-feasible QP as infeasible: never stop on that.
-        self.holder.qp.settings.eps_primal_inf = 1e-30
 
     def solve(self, H, g, c, J, x, rho, slack_rows, box):
         data, n, lo, up, nl, C, k = self.data, self.data.n, self.lo, self.up, self.nl, self.C, self.k
@@ -800,8 +795,9 @@ class _ElasticQP:
             # iterate) ProxQP ran to its limit with a primal residual of 40 on this always
             # feasible QP (the feasibility phase 1e-9 from q = 0, paper's size); cold it
             # solved in 238 iterations.
+            # ProxQP may flag this always-feasible QP as infeasible: never stop on that.
             res = self.holder.run(self.H, self.g, None, None, C, self.l, self.u, self.lb, self.ub,
-                                  cold=True)
+                                  cold=True, feasible=True)
             zr = np.array(res.z[:nrow])
             z = np.array(res.z[nrow:nrow + n])
             self.last_iterations = int(res.info.iter)
@@ -839,9 +835,9 @@ class _ElasticQP:
             if size >= nrow:
                 return None
             # always feasible, like the full elastic QP: never stop on ProxQP's infeasibility test
-            holder = _sized_holder(self._screened, self.nvar, 0, size, self._settings, never_infeasible=True)
+            holder = _sized_holder(self._screened, self.nvar, 0, size, self._settings)
             res = holder.run(self.H, self.g, None, None, *_padded(C, l, u, rows, size), self.lb, self.ub,
-                             cold=True)
+                             cold=True, feasible=True)
             self.last_iterations += int(res.info.iter)
             x = np.clip(np.array(res.x), self.lb, self.ub)
             lin = C @ x

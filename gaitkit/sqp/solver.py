@@ -23,7 +23,7 @@ At each iterate ``x_k``:
    is no model descent (inexact QP near a solution) is first re-solved at a tighter
    QP tolerance, then needs a strict merit decrease; if the search fails, reset the
    quasi-Newton matrix and try once more;
-5. damped-BFGS update and repeat.
+5. quasi-Newton update of the Hessian correction (:mod:`~.hessian`) and repeat.
 
 Notes in the iteration table: ``E``/``Ec``/``Eu`` elastic QP (l1 / capped /
 uniform), ``C`` cold QP retry, ``S`` second-order correction, ``P`` polished QP,
@@ -81,8 +81,8 @@ def solve(problem, x0, settings: SQPSettings | None = None, *, phase: str = "opt
     phase : {"optimize", "feasibility"}
         ``"feasibility"`` replaces the objective by zero plus the proximal term
         ``0.5 * feasibility_proximal * ||d||^2`` in each QP (least-norm steps
-        towards the constraint set, Hessian ``sigma I + B`` with ``B`` the damped
-        BFGS constraint curvature) and stops at the first iterate with
+        towards the constraint set, Hessian ``sigma I + B`` with ``B`` the BFGS
+        correction for the constraint curvature) and stops at the first iterate with
         ``max_violation <= tol_feasibility``, like the paper's constant-objective
         feasibility solve. The result's objective is then 0.
     callback : callable, optional
