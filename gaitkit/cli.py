@@ -99,7 +99,7 @@ def _cmd_walk(args: argparse.Namespace) -> int:
     settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval,
                                contact_nodes_per_interval=args.contact_nodes_per_interval,
                                height=args.height, mass=args.mass, backpack_kg=backpack_kg,
-                               backpack_model=args.backpack_model)
+                               backpack_model=args.backpack_model, freeze=args.freeze)
     # validate everything that can be validated before the solve
     from .skeleton import REFERENCE_HEIGHT, REFERENCE_MASS
 
@@ -231,6 +231,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="SQP iterations per run before a restart from the best iterate (default "
                         f"{WALKING_ITERATIONS_PER_RUN}; up to 6 restarts)")
     w.add_argument("--backpack", default=None, help="backpack load, e.g. 20lb or 9kg (default none)")
+    w.add_argument("--freeze", type=_dof_names, default=(), metavar="DOF[,DOF...]",
+                   help="further DOFs held at their neutral angle, comma-separated, e.g. "
+                        "lumbar_extension,upperthoracic_extension (trunk upright relative to the pelvis)")
     w.add_argument("--backpack-model", choices=("point", "rigid"), default="point",
                    help="point force (the paper) or rigid mass on the thorax (default %(default)s)")
     w.add_argument("--height", type=_positive_float("--height"), default=None, help="subject stature in m")
@@ -268,6 +271,21 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("directory", help="result directory (from gaitkit walk)")
     rp.set_defaults(func=_cmd_report)
     return parser
+
+
+def _dof_names(text: str) -> tuple[str, ...]:
+    """``--freeze``: comma-separated DOF names, each checked against the model."""
+    from .dofs import dof
+
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    if not names:
+        raise argparse.ArgumentTypeError(f"--freeze needs at least one DOF name, got {text!r}")
+    for name in names:
+        try:
+            dof(name)
+        except KeyError as err:
+            raise argparse.ArgumentTypeError(err.args[0]) from None
+    return names
 
 
 def main(argv: list[str] | None = None) -> int:

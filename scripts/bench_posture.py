@@ -54,6 +54,9 @@ def main() -> None:
     ap.add_argument("--starts", type=int, default=3, help="solves: from q = 0 and perturbed copies (default 3)")
     ap.add_argument("--control-points", type=int, default=6)
     ap.add_argument("--nodes-per-interval", type=int, default=2)
+    ap.add_argument("--freeze", default="", metavar="DOF[,DOF...]",
+                    help="further DOFs held at neutral (as gaitkit walk --freeze), e.g. "
+                         "lumbar_extension,upperthoracic_extension")
     ap.add_argument("--upright-restarts", action="store_true",
                     help="re-solve each solution leaning > 10 deg from itself with the spine set upright")
     args = ap.parse_args()
@@ -62,7 +65,9 @@ def main() -> None:
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
     gait = GaitParameters()
-    settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval)
+    freeze = tuple(n.strip() for n in args.freeze.split(",") if n.strip())
+    settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval,
+                               freeze=freeze)
     problem = WalkingProblem(gait, settings)
     x0 = problem.initial_guess()
     means = []

@@ -26,6 +26,8 @@ def test_model_for_another_subject(capsys):
     (["model", "--height", "4"], "height 4.0 m is outside"),
     (["model", "--preset", "run"], "unknown preset 'run'"),
     (["dance"], "invalid choice: 'dance'"),
+    (["walk", "--freeze", "lumbar_extention"], "unknown DOF name 'lumbar_extention' (did you mean lumbar_extension"),
+    (["walk", "--freeze", ","], "--freeze needs at least one DOF name"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, needle, capsys):
     with pytest.raises(SystemExit) as exc:

@@ -51,7 +51,7 @@ import pinocchio as pin
 
 from ..bspline import BSplineBasis
 from ..coordinates import CoordinateMap
-from ..dofs import BODY_DOF_NAMES, DOF_NAMES, DOF_TABLE
+from ..dofs import BODY_DOF_NAMES, DOF_NAMES, DOF_TABLE, dof
 from ..gait import FOOT_POINTS, GaitModel, GaitParameters, polygon_halfplanes
 from ..mirror import mirror_matrix
 from ..model import create_data, frame_id, load_model
@@ -99,6 +99,11 @@ class WalkingSettings:
         (``contact_drift``).
         A grid on which some contact falls entirely between contact nodes is refused.
     preset : activity preset (``gait`` freezes as the paper does).
+    freeze : names of further DOFs to freeze at their neutral value (Eq. 27's equal bounds; the
+        paper: "any DOF can be frozen to a specified value"), e.g. ``("lumbar_extension",
+        "upperthoracic_extension")`` to hold the trunk upright relative to the pelvis.  A DOF
+        frozen on one side only still enters the symmetry conditions (33), which then hold its
+        mirror at the step's ends.
     height, mass : the subject (default the paper's 50th-percentile male).
     backpack_kg : backpack mass (0: none), applied as the paper's point load.
     backpack_model : ``"point"`` (the paper) or ``"rigid"`` (a rigid mass on the thorax).
@@ -108,6 +113,7 @@ class WalkingSettings:
     nodes_per_interval: int = 2
     contact_nodes_per_interval: int | None = None
     preset: str = "gait"
+    freeze: tuple[str, ...] = ()
     height: float | None = None
     mass: float | None = None
     backpack_kg: float = 0.0
@@ -122,6 +128,14 @@ class WalkingSettings:
         if c is not None and (not isinstance(c, int) or c < 1 or self.nodes_per_interval % c):
             raise ValueError(f"contact_nodes_per_interval must be a positive integer dividing nodes_per_interval "
                              f"({self.nodes_per_interval}), got {c!r}")
+        if isinstance(self.freeze, str) or not all(isinstance(n, str) for n in self.freeze):
+            raise ValueError(f"freeze must be a sequence of DOF names, got {self.freeze!r}")
+        object.__setattr__(self, "freeze", tuple(self.freeze))
+        for name in self.freeze:
+            try:
+                dof(name)
+            except KeyError as err:
+                raise ValueError(f"freeze: {err.args[0]}") from None
         if self.backpack_model not in ("point", "rigid"):
             raise ValueError(f"backpack_model must be 'point' or 'rigid', got {self.backpack_model!r}")
         if not math.isfinite(self.backpack_kg) or self.backpack_kg < 0:
@@ -227,7 +241,7 @@ class WalkingProblem:
         self.quad_weights = w  # trapezoid
 
         # bounds and frozen-variable elimination
-        lo, hi = coordinate_bounds(self.skeleton, s.preset)
+        lo, hi = coordinate_bounds(self.skeleton, s.preset, freeze=s.freeze)
         self.coord_lower, self.coord_upper = lo, hi
         self.n_full = m * N_COORD
         full_lo, full_hi = np.tile(lo, m), np.tile(hi, m)
