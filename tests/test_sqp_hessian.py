@@ -1,6 +1,6 @@
 """The quasi-Newton part of the QP Hessian (gaitkit.sqp.hessian): secant conditions, the floor
 along negative curvature, positive definiteness, and no growth under persistent negative
-curvature."""
+curvature; and the trust-radius update that goes with it."""
 
 from types import SimpleNamespace
 
@@ -156,3 +156,20 @@ def test_gauss_newton_matrix_adds_the_exact_part():
     jr = rng.standard_normal((P, N))
     h = model.matrix(_point(np.zeros(N), None, jr, np.zeros(P)))
     np.testing.assert_allclose(h, 2.0 * jr.T @ jr + model._b0 * np.eye(N), rtol=1e-12, atol=1e-14)
+
+
+def test_trust_radius_halves_after_a_cut_step_and_grows_by_a_quarter_after_a_full_one():
+    """The line-search-driven radius update (SQPSettings.trust_region): x2 / /4 made the walking
+    problem's radius oscillate; now /2 after alpha < 0.5 and x1.25 after a full step at the radius."""
+    from gaitkit.sqp import SQPSettings
+    from gaitkit.sqp.solver import _SQP
+
+    me = SimpleNamespace(s=SQPSettings(), qps=SimpleNamespace(radius=1.0))
+    step = SimpleNamespace(d=np.array([0.3, -0.8, 0.1]))
+    assert _SQP._adapt_radius(me, 0.2, step) == " t-"
+    assert me.qps.radius == pytest.approx(0.4)             # min(1.0, 0.8) / 2
+    step = SimpleNamespace(d=np.array([0.0, 0.39, 0.0]))
+    assert _SQP._adapt_radius(me, 1.0, step) == " t+"
+    assert me.qps.radius == pytest.approx(0.5)             # 0.4 * 1.25
+    assert _SQP._adapt_radius(me, 1.0, SimpleNamespace(d=np.array([0.1]))) == ""   # short step: kept
+    assert me.qps.radius == pytest.approx(0.5)

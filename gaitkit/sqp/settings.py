@@ -146,9 +146,10 @@ class SQPSettings:
     trust_region : bool, default True
         Bound every QP step by an l-infinity trust region ``|d_i| <= radius``
         (added to ProxQP's box constraints), adapted from the line search: after
-        an accepted step with ``alpha < 0.5`` the radius becomes a quarter of the
-        step's length (``min(radius, |d|_inf) / 4``); after a full step that
-        reached the radius it doubles.  It starts at ``trust_radius_initial``
+        an accepted step with ``alpha < 0.5`` the radius becomes half the
+        step's length (``min(radius, |d|_inf) / 2``); after a full step that
+        reached the radius it grows by a factor 1.25 (measured against x2 and /4:
+        see ``gaitkit.sqp.solver``).  It starts at ``trust_radius_initial``
         (infinite: no bound until a step is cut).  This keeps the steps where
         the linearisation holds when the Hessian model lacks curvature (a
         Gauss-Newton objective under strongly nonlinear constraints), where a
