@@ -24,11 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from gaitkit.gait import GaitParameters
-from gaitkit.plots import spine_bending_by_load
-from gaitkit.results import save_result
 from gaitkit.dofs import DOF_NAMES
-from gaitkit.plots import SPINE_EXTENSIONS
+from gaitkit.gait import GaitParameters
+from gaitkit.plots import SPINE_EXTENSIONS, spine_bending_by_load
+from gaitkit.results import save_result
 from gaitkit.walking.problem import WalkingProblem, WalkingSettings
 from gaitkit.walking.solve import predict_walking
 
@@ -66,8 +65,11 @@ def main() -> None:
           f"{platform.python_version()}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
     gait = GaitParameters()
     freeze = tuple(n.strip() for n in args.freeze.split(",") if n.strip())
-    settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval,
-                               freeze=freeze)
+    try:
+        settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval,
+                                   freeze=freeze)
+    except ValueError as err:
+        ap.error(str(err))
     problem = WalkingProblem(gait, settings)
     x0 = problem.initial_guess()
     means = []
