@@ -562,21 +562,13 @@ class SubproblemSolver:
             res = holder.run(H, g, A, b, *_padded(C, l, u, rows, size), lb, ub, cold=True,
                              feasible=feasible)
             total_iters += int(res.info.iter)
-            dvec = np.clip(np.array(res.x[: self.data.n]), lb, ub)
-            lin = C @ dvec
+            lin = C @ np.clip(np.array(res.x[: self.data.n]), lb, ub)
             bad = ~keep & ((lin < l - tol) | (lin > u + tol))
             if not bad.any():
-                y = np.zeros(self.data.m)
-                if self.data.eq.size:
-                    y[self.data.eq] = self._equality_multipliers(res.y)
-                y_in = np.zeros(n_in)
-                y_in[rows] = res.z[:rows.size]
-                y[self.data.ineq] = y_in
-                z = np.array(res.z[size:size + self.data.n])
-                step = self._step(res, dvec, y, z, c, J, elastic=False)
-                self._prev_d = dvec
+                step = self._unpack_screened(res, rows, size, c, J, lb, ub)
+                self._prev_d = step.d
                 self._last_screen = (holder, rows, size)
-                return QPStep(**{**step.__dict__, "iterations": total_iters})
+                return replace(step, iterations=total_iters)
             keep |= bad
         return None
 
@@ -600,15 +592,7 @@ class SubproblemSolver:
                 ls, us = np.full(size, -np.inf), np.full(size, np.inf)
                 ls[:rows.size], us[:rows.size] = l[rows], u[rows]
                 res = holder.rerun_vectors(b, ls, us)
-                dvec = np.clip(np.array(res.x[: self.data.n]), lb, ub)
-                y = np.zeros(self.data.m)
-                if self.data.eq.size:
-                    y[self.data.eq] = self._equality_multipliers(res.y)
-                y_in = np.zeros(self.data.ineq.size)
-                y_in[rows] = res.z[:rows.size]
-                y[self.data.ineq] = y_in
-                z = np.array(res.z[size:size + self.data.n])
-                return self._step(res, dvec, y, z, c_shifted, J, elastic=False)
+                return self._unpack_screened(res, rows, size, c_shifted, J, lb, ub)
             res = self._normal.rerun_vectors(b, l, u)
             return self._unpack(res, c_shifted, J, lb, ub, elastic=False)
         finally:
@@ -625,6 +609,20 @@ class SubproblemSolver:
             y[data.ineq] = res.z[:n_in]
         z = np.array(res.z[n_in:n_in + data.n])
         return self._step(res, dvec, y, z, c, J, elastic)
+
+    def _unpack_screened(self, res, rows, size, c, J, lb, ub) -> QPStep:
+        """Like :meth:`_unpack` for a screened QP: ``size`` padded inequality rows of which the
+        first ``rows.size`` are the constraint rows ``rows``; the others get zero multipliers."""
+        data = self.data
+        dvec = np.clip(np.array(res.x[: data.n]), lb, ub)
+        y = np.zeros(data.m)
+        if data.eq.size:
+            y[data.eq] = self._equality_multipliers(res.y)
+        y_in = np.zeros(data.ineq.size)
+        y_in[rows] = res.z[:rows.size]
+        y[data.ineq] = y_in
+        z = np.array(res.z[size:size + data.n])
+        return self._step(res, dvec, y, z, c, J, elastic=False)
 
     def _step(self, res, dvec, y, z, c, J, elastic) -> QPStep:
         data = self.data

@@ -57,8 +57,9 @@ PHASES = ("optimize", "feasibility")
 _HESSIAN_NAMES = {"gauss-newton": "Gauss-Newton 2 J_r^T J_r + BFGS correction",
                   "none": "damped BFGS", "proximal": "proximal sigma I + BFGS correction"}
 _KAPPA = 0.1     # fraction of the l1 decrease the model rule for mu demands (N&W 18.36)
-# Trust-radius update from the line search (SQPSettings.trust_region).  Measured on the walking
-# effort phase at the paper's size (four 1e-9-perturbed starts from each of two feasible points):
+# Trust-radius update from the line search (SQPSettings.trust_region).  Measured with an ad-hoc
+# harness (not shipped; figures in the issue #4 notes) on the walking effort phase at the paper's
+# size, four 1e-9-perturbed starts from each of two saved feasible points:
 # growth x2 / shrink /4 (before) medians 20.5 s and 27.8 s, objectives 0.26-0.36, the radius
 # oscillating (a doubled radius, a rejected step cut to alpha 0.1, a quartered radius); x1.5 / /2:
 # 14.4 s; x1.25 / /2: 12.8 s and 20.4 s, objectives 0.26-0.29 (default grid 7.4 s vs 6.1 s).

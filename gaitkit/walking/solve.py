@@ -33,7 +33,7 @@ RESTARTABLE = ("max_iterations", "line_search_failure")
 #: quasi-Newton correction that skipped negative curvature, B went stale and runs of 50 with
 #: restarts converged where a single run of 200 stalled at KKT 6e-3; with the floor update
 #: (:mod:`gaitkit.sqp.hessian`) longer runs are better: effort phase at the paper's size from
-#: one feasible point, four starts, median 20.3 s with runs of 50, 15.0 s with 100, 14.2 s
+#: one saved feasible point, four starts (an ad-hoc harness, figures in the issue #4 notes), median 20.3 s with runs of 50, 15.0 s with 100, 14.2 s
 #: with 200 (default grid: 8.6 / 8.9 s).
 WALKING_ITERATIONS_PER_RUN = 100
 
