@@ -10,6 +10,11 @@ with multithreaded BLAS, whose reductions differ in the last bit from run to run
 very different number of iterations and end at a different local minimum.  gaitkit's solves
 therefore run ``--repeats`` times, from the start and from copies perturbed by 1e-9 N(0, 1),
 and the bench prints every run and the median; the speedup is SLSQP's time over that median.
+SLSQP's own stopping test (``ftol``) differs from gaitkit's KKT test and, at the paper's size,
+was not met in 3000 iterations; the effort-phase comparison therefore also records SLSQP's
+iterates and reports when it first reached gaitkit's median result (objective at most the
+median objective, max violation within the tolerance): the speedup is that time over gaitkit's
+median when SLSQP fails from q = 0, and a stated lower bound when it never gets there.
 Run it single-threaded (``OMP_NUM_THREADS=1``) so that runs do not compete for the cores.
 
 Both solvers run the paper's two phases (feasibility from q = 0, then effort); SLSQP gets the same
@@ -69,6 +74,8 @@ def main() -> None:
     ap.add_argument("--skip-slsqp", action="store_true")
     ap.add_argument("--no-normal-step", action="store_true",
                     help="gaitkit's SQP without the composite-step QP targets (SQPSettings.normal_step=False)")
+    ap.add_argument("--keep-equalities", action="store_true",
+                    help="normal QPs with their equality rows (SQPSettings.qp_eliminate_equalities=False)")
     ap.add_argument("--slsqp-max-iterations", type=int, default=3000,
                     help="SLSQP's iteration limit in the effort-phase comparison (default 3000: let it converge)")
     args = ap.parse_args()
@@ -87,7 +94,8 @@ def main() -> None:
         problem.evaluate(x + k * 1e-9)  # distinct points: no cache hits
     print(f"one evaluation (objective, constraints, all Jacobians): "
           f"{(time.perf_counter() - t) / n_eval * 1e3:.1f} ms")
-    sqp_settings = SQPSettings(max_iterations=WALKING_ITERATIONS_PER_RUN, normal_step=not args.no_normal_step)
+    sqp_settings = SQPSettings(max_iterations=WALKING_ITERATIONS_PER_RUN, normal_step=not args.no_normal_step,
+                               qp_eliminate_equalities=not args.keep_equalities)
     counts = problem.counts()
     print(f"problem: {counts['variables_full']} variables ({counts['variables_free']} free), "
           f"{counts['constraints']} constraints ({counts['equalities']} equalities), {counts['nodes']} nodes")
@@ -122,20 +130,41 @@ def main() -> None:
                               feasibility_first=False, sqp_settings=sqp_settings, verbose=False)
         runs.append((res, time.perf_counter() - t))
         print(_row(f"sqp#{k}", res.summary, runs[-1][1]), flush=True)
+    trail = []
     t = time.perf_counter()
-    out = solve_scipy(problem, feas.x, method="SLSQP", max_iterations=args.slsqp_max_iterations)
+    out = solve_scipy(problem, feas.x, method="SLSQP", max_iterations=args.slsqp_max_iterations,
+                      callback=lambda xk: trail.append((time.perf_counter(), np.array(xk, copy=True))))
     t_slsqp2 = time.perf_counter() - t
     t_sqp2 = _repeated("sqp", runs)
     print(_row("slsqp", out, t_slsqp2) + f"  {out['message']}")
+    target = float(np.median([r.summary["objective"] for r, _ in runs]))
+    t_reach = _time_to_target(problem, trail, t, target, sqp_settings.tol_feasibility)
+    if t_reach is None:
+        print(f"SLSQP never reached gaitkit's median result (objective <= {target:.4g} with max violation <= "
+              f"{sqp_settings.tol_feasibility:g}) in its {out['iterations']} iterations ({t_slsqp2:.1f} s)")
+    else:
+        print(f"SLSQP first reached gaitkit's median result (objective <= {target:.4g} with max violation <= "
+              f"{sqp_settings.tol_feasibility:g}) after {t_reach:.1f} s")
     if slsqp.success:
         print(f"speedup_vs_slsqp: {t_slsqp / t_sqp:.2f}")
-    elif out["success"]:
-        print("(SLSQP failed from q = 0; the speedup is that of the effort phase from the feasible point)")
-        print(f"speedup_vs_slsqp: {t_slsqp2 / t_sqp2:.2f}")
+    elif t_reach is not None:
+        print("(SLSQP failed from q = 0; the speedup is that of the effort phase from the feasible point, "
+              "SLSQP's time to gaitkit's median result over gaitkit's median time)")
+        print(f"speedup_vs_slsqp: {t_reach / t_sqp2:.2f}")
     else:
-        print("(SLSQP converged in neither comparison: no speedup can be stated; "
-              f"SLSQP ran {t_slsqp2:.1f} s to its stop, gaitkit's SQP {t_sqp2:.1f} s)")
-        print("speedup_vs_slsqp: nan")
+        print("(SLSQP failed from q = 0 and never reached gaitkit's result from the feasible point: the "
+              f"speedup is a lower bound, SLSQP's {t_slsqp2:.1f} s to its stop over gaitkit's {t_sqp2:.1f} s)")
+        print(f"speedup_vs_slsqp: {t_slsqp2 / t_sqp2:.2f}")
+
+
+def _time_to_target(problem, trail, t0: float, objective: float, tol: float):
+    """Seconds from ``t0`` to the first SLSQP iterate of ``trail`` (``(time, x)`` pairs from its
+    callback) with objective <= ``objective`` and max violation <= ``tol``; None if none.  Every
+    iterate is checked (evaluated after the run, outside the timing)."""
+    for stamp, x in trail:
+        if problem.objective(x) <= objective and problem.violation(x).max() <= tol:
+            return stamp - t0
+    return None
 
 
 if __name__ == "__main__":

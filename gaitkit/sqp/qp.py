@@ -11,8 +11,10 @@ Jacobian ``J``)::
 Both QP objects are built once (dimensions are fixed) and then ``update``-d and
 warm-started from the previous result.  The equality rows reach ProxQP in an
 orthonormal basis of their row space (``SQPSettings.qp_orthonormal_equalities``, an
-exact reformulation; multipliers mapped back), and their right-hand sides may be
-the composite-step targets (``SQPSettings.normal_step``, :meth:`SubproblemSolver._composite_targets`).
+exact reformulation; multipliers mapped back), their right-hand sides may be
+the composite-step targets (``SQPSettings.normal_step``, :meth:`SubproblemSolver._composite_targets`),
+and they are then eliminated: ProxQP solves the QP in their null space
+(``SQPSettings.qp_eliminate_equalities``, :mod:`~.qp_reduction`).
 
 Elastic subproblem (linearisation inconsistent). Rows are relaxed in two ways,
 so that ``d = 0`` is always feasible and the QP always has a solution:
@@ -52,36 +54,15 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
-import proxsuite
 
 from .merit import violation
+from .qp_holder import STATUS as _STATUS, Holder as _Holder
+from .qp_reduction import normal_holder
 from .problem import ProblemData
 from .settings import SQPSettings
 
 __all__ = ["QPStep", "SubproblemSolver"]
 
-_OUT = proxsuite.proxqp.QPSolverOutput
-_STATUS = {
-    _OUT.PROXQP_SOLVED: "solved",
-    _OUT.PROXQP_MAX_ITER_REACHED: "max_iter",
-    _OUT.PROXQP_PRIMAL_INFEASIBLE: "primal_infeasible",
-    _OUT.PROXQP_DUAL_INFEASIBLE: "dual_infeasible",
-    _OUT.PROXQP_SOLVED_CLOSEST_PRIMAL_FEASIBLE: "closest_feasible",
-    _OUT.PROXQP_NOT_RUN: "not_run",
-}
-
-_BACKENDS = {
-    "primal-dual": proxsuite.proxqp.dense.DenseBackend.PrimalDualLDLT,
-    "primal": proxsuite.proxqp.dense.DenseBackend.PrimalLDLT,
-    "automatic": proxsuite.proxqp.dense.DenseBackend.Automatic,
-}
-
-_IG = proxsuite.proxqp.InitialGuess
-_WARM_STARTS = {
-    "previous-reset": _IG.COLD_START_WITH_PREVIOUS_RESULT,
-    "previous": _IG.WARM_START_WITH_PREVIOUS_RESULT,
-    "none": _IG.EQUALITY_CONSTRAINED_INITIAL_GUESS,
-}
 _SLACK_CURVATURE = 1e-3   # relative to rho, see _ElasticQP.solve
 
 
@@ -125,70 +106,6 @@ class QPStep:
     target_max: float | None = None
 
 
-def _configure(qp, settings: SQPSettings) -> None:
-    s = qp.settings
-    s.eps_abs = settings.qp_eps_abs
-    s.eps_rel = 0.0
-    # ProxQP's default stopping test ignores complementarity; near a degenerate
-    # solution that leaves active rows ~1e-11 off their bounds and makes d an
-    # ascent direction. The duality-gap test closes it.
-    s.check_duality_gap = True
-    s.eps_duality_gap_abs = settings.qp_eps_abs
-    s.eps_duality_gap_rel = 0.0
-    s.max_iter = settings.qp_max_iterations
-    s.max_iter_in = settings.qp_max_inner_iterations
-    s.verbose = False
-    s.compute_timings = False
-    s.initial_guess = proxsuite.proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
-
-
-class _Holder:
-    """A ProxQP dense QP built once, initialised on first use, then updated + warm-started."""
-
-    def __init__(self, n: int, n_eq: int, n_in: int, settings: SQPSettings) -> None:
-        backend = _BACKENDS[settings.qp_backend]
-        self.qp = proxsuite.proxqp.dense.QP(n, n_eq, n_in, True, dense_backend=backend)
-        _configure(self.qp, settings)
-        self.update_preconditioner = settings.qp_update_preconditioner
-        self.next_guess = _WARM_STARTS[settings.qp_warm_start]
-        self.initialised = False
-        self.warm = False
-
-    def run(self, H, g, A, b, C, l, u, lb, ub, cold: bool = False, feasible: bool = False):
-        """Solve; ``feasible``: the QP is known to be consistent, so a primal-infeasibility
-        verdict of ProxQP would be a false positive and is switched off for this solve."""
-        qp = self.qp
-        inf_tol = qp.settings.eps_primal_inf
-        if feasible:
-            qp.settings.eps_primal_inf = 1e-30
-        try:
-            return self._run(H, g, A, b, C, l, u, lb, ub, cold)
-        finally:
-            qp.settings.eps_primal_inf = inf_tol
-
-    def _run(self, H, g, A, b, C, l, u, lb, ub, cold):
-        qp = self.qp
-        if cold:
-            qp.settings.initial_guess = _IG.EQUALITY_CONSTRAINED_INITIAL_GUESS
-        self.warm = (self.initialised and not cold
-                     and self.next_guess != _IG.EQUALITY_CONSTRAINED_INITIAL_GUESS)
-        if not self.initialised:
-            qp.init(H, g, A, b, C, l, u, lb, ub)
-            self.initialised = True
-        else:
-            qp.update(H, g, A, b, C, l, u, lb, ub,
-                      update_preconditioner=self.update_preconditioner)
-        qp.solve()
-        qp.settings.initial_guess = self.next_guess
-        return qp.results
-
-    def rerun_vectors(self, b, l, u):
-        """Re-solve with new constraint right-hand sides only (same matrices)."""
-        self.qp.update(b=b, l=l, u=u, update_preconditioner=False)
-        self.qp.solve()
-        return self.qp.results
-
-
 class SubproblemSolver:
     """Normal, elastic and second-order-correction QPs of one SQP run.
 
@@ -211,7 +128,7 @@ class SubproblemSolver:
         #: use the composite-step targets (:meth:`_composite_targets`); default: the setting
         self.normal_step = settings.normal_step if normal_step is None else bool(normal_step)
         n, eq, ineq = data.n, data.eq, data.ineq
-        self._normal = _Holder(n, eq.size, ineq.size, settings)
+        self._normal = normal_holder(n, eq.size, ineq.size, settings)
         self._elastic: dict[tuple, _ElasticQP] = {}
         self.time = 0.0
         self.feasibility_tolerance = max(0.5 * settings.tol_feasibility, 100 * settings.qp_eps_abs)
@@ -707,11 +624,12 @@ def _padded(C: np.ndarray, l: np.ndarray, u: np.ndarray, rows: np.ndarray, size:
     return Cs, ls, us
 
 
-def _sized_holder(cache: dict, n: int, n_eq: int, size: int, settings: SQPSettings) -> _Holder:
-    """The QP of ``size`` inequality rows in ``cache``, built on first use (one per size)."""
+def _sized_holder(cache: dict, n: int, n_eq: int, size: int, settings: SQPSettings):
+    """The QP of ``size`` inequality rows in ``cache``, built on first use (one per size; equality
+    rows eliminated as in the full normal QP, :func:`~.qp_reduction.normal_holder`)."""
     holder = cache.get(size)
     if holder is None:
-        holder = cache[size] = _Holder(n, n_eq, size, settings)
+        holder = cache[size] = normal_holder(n, n_eq, size, settings)
     return holder
 
 

@@ -191,6 +191,11 @@ class SQPSettings:
         reformulation when ``A`` has full row rank (else the rows are passed as
         they are); multipliers are mapped back.  See
         ``SubproblemSolver._orthonormal_rows``.
+    qp_eliminate_equalities : bool, default True
+        Solve the normal QP in the null space of its equality rows (variable reduction on
+        a pivoted QR basis, :mod:`gaitkit.sqp.qp_reduction`): ProxQP gets ``n - n_eq``
+        variables and no equality rows, an exact reformulation with the multipliers
+        mapped back.  Rank-deficient rows are passed as they are.
     trust_radius_initial : float, default inf
     trust_radius_min : float, default 1e-8
     verbose : bool, default False
@@ -229,6 +234,7 @@ class SQPSettings:
     qp_screening: bool = True
     normal_step: bool = True
     qp_orthonormal_equalities: bool = True
+    qp_eliminate_equalities: bool = True
     normal_step_qp: bool = True
     relax_tolerated: bool = True
     trust_radius_initial: float = math.inf

@@ -243,9 +243,10 @@ class _SQP:
             if not np.isfinite(H).all():
                 raise _Stop(Status.NUMERICAL_ERROR)
             step, qp_iters, note = self._direction(pt, H, v1)
-            kkt = kkt_residual(pt.g, pt.jac, step.y, step.z, pt.c, data.c_lower, data.c_upper,
+            z = self._bound_multipliers(pt.x, step.z)
+            kkt = kkt_residual(pt.g, pt.jac, step.y, z, pt.c, data.c_lower, data.c_upper,
                                pt.x, data.x_lower, data.x_upper)
-            it.update(kkt=kkt, y=step.y, z=step.z)
+            it.update(kkt=kkt, y=step.y, z=z)
 
             def row(alpha: float, extra: str = "") -> None:
                 self._row(k, pt, vinf, kkt, alpha, qp_iters, step.elastic, note + extra,
@@ -300,6 +301,22 @@ class _SQP:
             self.n_steps += 1
             pt = new
         return Status.MAX_ITERATIONS  # pragma: no cover (loop always returns)
+
+    def _bound_multipliers(self, x: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """The QP's step-box multipliers that are the NLP's bound multipliers at ``x``.
+
+        Where the trust region, not a variable bound, is the active side of the step box,
+        the QP's multiplier only holds the step back: it is no multiplier of the NLP and is
+        dropped, so that the KKT residual shows the gradient it absorbed.  (Counted as a
+        bound multiplier, a binding trust region made any point look stationary: a run whose
+        radius had shrunk "converged" at objective 0.48 where the optimum is ~0.28.)
+        """
+        radius = self.qps.radius
+        if not math.isfinite(radius) or not z.size:
+            return z
+        lower_is_bound = self.data.x_lower - x >= -radius
+        upper_is_bound = self.data.x_upper - x <= radius
+        return np.where(np.where(z < 0, lower_is_bound, upper_is_bound), z, 0.0)
 
     def _adapt_radius(self, alpha: float, step: QPStep) -> str:
         """Trust-region radius from the line search (see ``SQPSettings.trust_region``)."""
