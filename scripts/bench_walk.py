@@ -13,8 +13,9 @@ and the bench prints every run and the median; the speedup is SLSQP's time over 
 SLSQP's own stopping test (``ftol``) differs from gaitkit's KKT test and, at the paper's size,
 was not met in 3000 iterations; the effort-phase comparison therefore also records SLSQP's
 iterates and reports when it first reached gaitkit's median result (objective at most the
-median objective, max violation within the tolerance): the speedup is that time over gaitkit's
-median when SLSQP fails from q = 0, and a stated lower bound when it never gets there.
+median objective, max violation within the tolerance): when SLSQP fails from q = 0, the speedup is
+SLSQP's time to its convergence over gaitkit's median, or if it does not converge, its time to
+gaitkit's median result, or a stated lower bound when it never gets there.
 Run it single-threaded (``OMP_NUM_THREADS=1``) so that runs do not compete for the cores.
 
 Both solvers run the paper's two phases (feasibility from q = 0, then effort); SLSQP gets the same
@@ -147,6 +148,10 @@ def main() -> None:
               f"{sqp_settings.tol_feasibility:g}) after {t_reach:.1f} s")
     if slsqp.success:
         print(f"speedup_vs_slsqp: {t_slsqp / t_sqp:.2f}")
+    elif out["success"]:
+        print("(SLSQP failed from q = 0; the speedup is that of the effort phase from the feasible point, "
+              "SLSQP's time to its convergence over gaitkit's median)")
+        print(f"speedup_vs_slsqp: {t_slsqp2 / t_sqp2:.2f}")
     elif t_reach is not None:
         print("(SLSQP failed from q = 0; the speedup is that of the effort phase from the feasible point, "
               "SLSQP's time to gaitkit's median result over gaitkit's median time)")
