@@ -106,9 +106,9 @@ def _cmd_walk(args: argparse.Namespace) -> int:
     GaitModel(gait, build_skeleton(args.height or REFERENCE_HEIGHT, args.mass or REFERENCE_MASS))
     sqp_settings = None
     if args.solver == "sqp" and args.max_iterations is not None:
-        from .sqp import SQPSettings
+        from .walking.solve import walking_sqp_settings
 
-        sqp_settings = SQPSettings(verbose=not args.quiet, max_iterations=args.max_iterations)
+        sqp_settings = walking_sqp_settings(verbose=not args.quiet, max_iterations=args.max_iterations)
     result = predict_walking(gait, settings, solver=args.solver, sqp_settings=sqp_settings, verbose=not args.quiet,
                              starts=args.starts)
     save_result(result, out, force=args.force)

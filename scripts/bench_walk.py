@@ -32,10 +32,10 @@ import time
 import numpy as np
 
 from gaitkit.gait import GaitParameters
-from gaitkit.sqp import SQPSettings, solve
+from gaitkit.sqp import solve
 from gaitkit.walking.problem import WalkingProblem, WalkingSettings
 from gaitkit.walking.scipy_solvers import solve_scipy
-from gaitkit.walking.solve import WALKING_ITERATIONS_PER_RUN, predict_walking
+from gaitkit.walking.solve import predict_walking, walking_sqp_settings
 
 
 def _row(name, s: dict, wall):
@@ -95,8 +95,8 @@ def main() -> None:
         problem.evaluate(x + k * 1e-9)  # distinct points: no cache hits
     print(f"one evaluation (objective, constraints, all Jacobians): "
           f"{(time.perf_counter() - t) / n_eval * 1e3:.1f} ms")
-    sqp_settings = SQPSettings(max_iterations=WALKING_ITERATIONS_PER_RUN, normal_step=not args.no_normal_step,
-                               qp_eliminate_equalities=not args.keep_equalities)
+    sqp_settings = walking_sqp_settings(normal_step=not args.no_normal_step,
+                                        qp_eliminate_equalities=not args.keep_equalities)
     counts = problem.counts()
     print(f"problem: {counts['variables_full']} variables ({counts['variables_free']} free), "
           f"{counts['constraints']} constraints ({counts['equalities']} equalities), {counts['nodes']} nodes")
@@ -110,7 +110,7 @@ def main() -> None:
         print(_row(f"sqp#{k}", res.summary, runs[-1][1]), flush=True)
     t_sqp = _repeated("sqp", runs)
     # the conditioning of the contact rows (the reason for the composite step; see README)
-    feas = solve(problem, problem.initial_guess(), SQPSettings(), phase="feasibility")
+    feas = solve(problem, problem.initial_guess(), sqp_settings, phase="feasibility")
     eq = problem.c_lower == problem.c_upper
     sv = np.linalg.svd(problem.constraints_jacobian(feas.x)[eq], compute_uv=False)
     print(f"equality Jacobian at the feasible point: {int(eq.sum())} rows, singular values "

@@ -157,3 +157,15 @@ def test_contact_drift_is_zero_at_the_contact_nodes_and_reported_between(solved,
     name, t = between["speed_at"]
     assert name in problem.gait.mode_at(t).contacts
 
+
+
+def test_walking_settings_default_and_pass_changes_through():
+    from gaitkit.walking.solve import WALKING_ITERATIONS_PER_RUN, walking_sqp_settings
+
+    s = walking_sqp_settings()
+    assert s.max_iterations == WALKING_ITERATIONS_PER_RUN and not s.second_order_correction
+    assert SQPSettings().second_order_correction        # the general SQP keeps its default
+    t = walking_sqp_settings(max_iterations=7, second_order_correction=True, verbose=True)
+    assert (t.max_iterations, t.second_order_correction, t.verbose) == (7, True, True)
+    with pytest.raises(TypeError):
+        walking_sqp_settings(no_such_option=1)

@@ -38,6 +38,23 @@ RESTARTABLE = ("max_iterations", "line_search_failure")
 WALKING_ITERATIONS_PER_RUN = 100
 
 
+def walking_sqp_settings(**changes):
+    """The :class:`~gaitkit.sqp.SQPSettings` of the walking solves unless others are given:
+    ``WALKING_ITERATIONS_PER_RUN`` iterations per run and no second-order correction.
+
+    The correction is tried when a full step is rejected and raised the violation; on the
+    walking problem it was accepted at 2 of ~1500 such iterations (effort-phase traces at the
+    paper's size) and none in the feasibility phase, and each try costs a QP re-solve and an
+    evaluation (~80 ms at the paper's size, 14 % of the effort phase in a profile).  Without
+    it, six 1e-9-perturbed effort-phase starts from one feasible point (ad-hoc harness, issue #4
+    notes): median 13.4 s, ~80 ms per iteration, against 14.9 s, ~90 ms per iteration.
+    """
+    from ..sqp import SQPSettings
+
+    return SQPSettings(**{"max_iterations": WALKING_ITERATIONS_PER_RUN, "second_order_correction": False,
+                          **changes})
+
+
 def _urdf_record(problem: WalkingProblem) -> dict:
     s = problem.settings
     path = default_urdf_path()
@@ -51,9 +68,9 @@ def _urdf_record(problem: WalkingProblem) -> dict:
 def _run(problem, x0, solver: str, phase: str, sqp_settings, callback, verbose):
     """One phase with the chosen solver; returns a plain dict."""
     if solver == "sqp":
-        from ..sqp import SQPSettings, solve
+        from ..sqp import solve
 
-        settings = sqp_settings or SQPSettings(verbose=verbose, max_iterations=WALKING_ITERATIONS_PER_RUN)
+        settings = sqp_settings or walking_sqp_settings(verbose=verbose)
         res = solve(problem, x0, settings, phase=phase, callback=callback)
         return {"x": np.asarray(res.x), "objective": float(problem.objective(res.x)), "success": bool(res.success),
                 "status": str(res.status), "message": str(res.message), "iterations": int(res.nit),
