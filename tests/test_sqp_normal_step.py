@@ -206,3 +206,16 @@ def test_relaxes_only_for_violations_within_half_the_tolerance():
     assert qps.relaxes(np.array([0.05 + 4e-4, -1.0]))       # within 5e-4
     assert not qps.relaxes(np.array([0.05 + 6e-4, -1.0]))   # beyond half the tolerance
     assert qps.relaxes(np.array([0.05, 3e-4]))              # an inequality just violated
+
+
+@pytest.mark.parametrize("limit", [1, 3])
+def test_bounded_normal_step_qp_stops_at_its_own_iteration_limit(limit):
+    """SQPSettings.normal_step_qp_iterations caps ProxQP on the bounded least-squares QP only
+    (inexact normal step); the normal QP keeps qp_max_iterations."""
+    data, H, g, c, J = _blocked()
+    qps = SubproblemSolver(data, SQPSettings(normal_step_qp_iterations=limit), normal_step=True)
+    qps.radius = 0.02
+    qps.solve(H, g, c, J, np.zeros(2))
+    assert 0 < qps.normal_ls_iterations <= limit
+    assert all(h.qp.settings.max_iter == limit for h in qps._normal_ls.values())
+    assert qps._normal.qp.settings.max_iter == SQPSettings().qp_max_iterations

@@ -436,6 +436,7 @@ class SubproblemSolver:
             Cs, ls, us = _padded(C, lo_, hi_, rows, _bucket(rows.size))
         size = Cs.shape[0]
         holder = _sized_holder(self._normal_ls, nvar, 0, size, self.settings)
+        holder.qp.settings.max_iter = self.settings.normal_step_qp_iterations   # inexact on purpose
         res = holder.run(H, g, None, None, Cs, ls, us, lbn, ubn, cold=True)
         self.normal_ls_iterations += int(res.info.iter)
         if _STATUS.get(res.info.status) not in ("solved", "max_iter"):

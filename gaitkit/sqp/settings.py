@@ -177,6 +177,16 @@ class SQPSettings:
         the satisfied rows satisfied and slides along them
         (``SubproblemSolver._bounded_normal``).  Without it the composite step often
         made no progress on a large violation and the elastic QP (much dearer) ran.
+    normal_step_qp_iterations : int, default 15
+        ProxQP's iteration limit for that bounded least-squares QP: the normal step is
+        computed inexactly, as composite-step methods do (a few CG iterations in Byrd-Omojokun
+        trust-region SQP); its result is used only where it reduces the linearised violation
+        more than the ratio-test step.  Measured on the walking effort phase at the paper's
+        size, eight to fourteen 1e-9-perturbed starts from one feasible point (ad-hoc harness,
+        issue #4 notes): limit 100 (ProxQP's full solve) median 12.9 s (5.5-26.0 s, objectives
+        0.24-0.48), 50: 10.0 s, 30: 7.8 s (4.9-11.3 s, 0.26-0.28), 15: 6.1 s (5.5-9.9 s,
+        0.26-0.28), 5: one start of eight stopped at the iteration limit; without the QP the
+        effort phase failed from every start.
     relax_tolerated : bool, default True
         Solve the relaxed QP first at every iteration: rows violated by no more than
         half the feasibility tolerance are asked not to get worse rather than to be
@@ -236,6 +246,7 @@ class SQPSettings:
     qp_orthonormal_equalities: bool = True
     qp_eliminate_equalities: bool = True
     normal_step_qp: bool = True
+    normal_step_qp_iterations: int = 15
     relax_tolerated: bool = True
     trust_radius_initial: float = math.inf
     trust_radius_min: float = 1e-8
@@ -256,10 +267,10 @@ class SQPSettings:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and value >= 0 and math.isfinite(value)):
                 raise ValueError(f"SQPSettings.{name} must be a finite number >= 0, got {value!r}")
-        if isinstance(self.qp_max_inner_iterations, bool) or not isinstance(self.qp_max_inner_iterations, int) \
-                or self.qp_max_inner_iterations < 1:
-            raise ValueError("SQPSettings.qp_max_inner_iterations must be an integer >= 1, "
-                             f"got {self.qp_max_inner_iterations!r}")
+        for name in ("qp_max_inner_iterations", "normal_step_qp_iterations"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"SQPSettings.{name} must be an integer >= 1, got {value!r}")
         for name in ("max_iterations", "line_search_max_evaluations", "qp_max_iterations",
                      "elastic_max_slacks"):
             value = getattr(self, name)

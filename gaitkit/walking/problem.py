@@ -153,7 +153,9 @@ def point_velocity_derivatives(model, data, fid, p, J_lwa):
     dvw_dq, _ = pin.getFrameVelocityDerivatives(model, data, fid, pin.WORLD)
     vw = pin.getFrameVelocity(model, data, fid, pin.WORLD)
     omega = vw.angular
-    vel = vw.linear + np.cross(omega, p)
+    # omega x p written out: np.cross costs ~50 us per call (axis handling), 14 % of an evaluation
+    vel = vw.linear + np.array([omega[1] * p[2] - omega[2] * p[1], omega[2] * p[0] - omega[0] * p[2],
+                                omega[0] * p[1] - omega[1] * p[0]])
     dvel_dq = dvw_dq[:3] - _skew(p) @ dvw_dq[3:] + _skew(omega) @ J_lwa
     return vel, dvel_dq, J_lwa
 
