@@ -14,7 +14,8 @@ At each iterate ``x_k``:
    inconsistent solve the elastic QP (:mod:`~.qp`);
 3. stop if ``max_violation(x_k) <= tol_feasibility`` and
    ``kkt_residual(x_k) <= tol_optimality`` (:func:`~.merit.kkt_residual`, with
-   the multipliers of the QP at ``x_k``); in the feasibility phase stop as soon as
+   the multipliers of the QP at ``x_k``, less those of a binding trust region:
+   :meth:`_SQP._bound_multipliers`); in the feasibility phase stop as soon as
    ``max_violation(x_k) <= tol_feasibility``;
 4. update the merit penalty ``mu`` and backtrack on
    ``phi(x) = f(x) + mu ||viol(x)||_1`` (Armijo on the model directional derivative
@@ -308,8 +309,9 @@ class _SQP:
         Where the trust region, not a variable bound, is the active side of the step box,
         the QP's multiplier only holds the step back: it is no multiplier of the NLP and is
         dropped, so that the KKT residual shows the gradient it absorbed.  (Counted as a
-        bound multiplier, a binding trust region made any point look stationary: a run whose
-        radius had shrunk "converged" at objective 0.48 where the optimum is ~0.28.)
+        bound multiplier, a binding trust region could make a point look stationary: in an
+        experiment with a radius rule that shrank the radius fast, the walking effort phase
+        "converged" in 17 iterations at objective 0.48, where other runs reach 0.25-0.31.)
         """
         radius = self.qps.radius
         if not math.isfinite(radius) or not z.size:
