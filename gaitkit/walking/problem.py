@@ -345,6 +345,14 @@ class WalkingProblem:
                + d_cdd[:, None, :] * self.B2[k][None, :, None])
         return out.reshape(out.shape[0], -1)
 
+    def _node_position_jacobian(self, k: int, dy_dq) -> np.ndarray:
+        """:meth:`_node_jacobian` of quantities of q alone (no v, a dependence): the velocity and
+        acceleration terms, zero, are skipped."""
+        jac = self._root_jac_nodes[k]
+        perm = self.cmap.idx_v
+        d_c = np.concatenate([dy_dq[:, :6] @ jac.dq_dc, dy_dq[:, perm]], axis=1)
+        return (d_c[:, None, :] * self.B0[k][None, :, None]).reshape(d_c.shape[0], -1)
+
     def evaluate(self, x: np.ndarray) -> Evaluation:
         """Objective, residual, constraints and all Jacobians at ``x`` (cached)."""
         x = np.asarray(x, dtype=float)
@@ -376,12 +384,17 @@ class WalkingProblem:
             for key in node_out:
                 node_out[key].append(getattr(r, key))
             tau_b = r.tau[self.body_v]
-            jt = self._node_jacobian(k, r.dtau_dq[self.body_v], r.dtau_dv[self.body_v], r.dtau_da[self.body_v])
+            # one chain rule for the node's dynamic rows (torques, F_z, ZMP): the per-call overhead
+            # of _node_jacobian, not its arithmetic, dominated the evaluation
+            bv, nb = self.body_v, self.body_v.size
+            dyn = self._node_jacobian(k, *(np.vstack([dt[bv], dw[2:3], dz[:2]]) for dt, dw, dz in (
+                (r.dtau_dq, r.dwrench_dq, r.dzmp_dq), (r.dtau_dv, r.dwrench_dv, r.dzmp_dv),
+                (r.dtau_da, r.dwrench_da, r.dzmp_da))))
+            jt, fz_jac, zj = dyn[:nb], dyn[nb:nb + 1], dyn[nb + 1:nb + 3]
             # rows scaled by |tau|max: the limit is [-1, 1] and the tolerance relative to the strength
             blocks.append(Block("torque", tau_b / tmax, jt / tmax[:, None], -np.ones_like(tmax), np.ones_like(tmax),
                                 [f"torque@{k}:{n}" for n in BODY_DOF_NAMES]))
             # the ground must push (F_z > 0) for a ZMP to exist: keep a margin of MIN_FZ body weights
-            fz_jac = self._node_jacobian(k, r.dwrench_dq[2:3], r.dwrench_dv[2:3], r.dwrench_da[2:3])
             blocks.append(Block("vertical_grf", r.wrench[2:3] / self.body_weight, fz_jac / self.body_weight,
                                 np.array([MIN_FZ]), np.array([np.inf]), [f"vertical_grf@{k}"]))
             sw = math.sqrt(self.quad_weights[k])
@@ -389,7 +402,6 @@ class WalkingProblem:
             res_jac.append((sw / tmax)[:, None] * jt)
             # ZMP in the support polygon (30)
             G, h = polygon_halfplanes(gp.support_polygon(mode))
-            zj = self._node_jacobian(k, r.dzmp_dq[:2], r.dzmp_dv[:2], r.dzmp_da[:2])
             blocks.append(Block("zmp", G @ r.zmp[:2], G @ zj, np.full(len(h), -np.inf), h,
                                 [f"zmp@{k}:edge{i}" for i in range(len(h))]))
             # kinematics of the marker points
@@ -403,6 +415,12 @@ class WalkingProblem:
                 if name in FOOT_POINTS:
                     vel[name], dvel_dq[name], dvel_dv[name] = point_velocity_derivatives(
                         model, kd, fid, pos[name], J)
+            # the frames' position Jacobians in control-point space, one chain rule for all (the
+            # chain rule is linear: the rows below are combinations of these)
+            names = list(self.frames)
+            flat = self._node_position_jacobian(k, np.vstack([dpos[n] for n in names]))
+            dP = {n: flat[3 * i:3 * i + 3] for i, n in enumerate(names)}
+            contact_rows = []   # (index in jacs, jq, jv) of the contact rows, one chain rule at the end
             # ground contact (29)
             vals, jacs, lows, ups, labs = [], [], [], [], []
             last = k == len(self.t_nodes) - 1
@@ -416,17 +434,26 @@ class WalkingProblem:
                     vals.append(np.concatenate([[pos[name][2]], vel[name]])[rows])
                     jq = np.vstack([dpos[name][2:3], dvel_dq[name]])[rows]
                     jv = np.vstack([zeros, dvel_dv[name]])[rows]
-                    jacs.append(self._node_jacobian(k, jq, jv, np.zeros((len(rows), nv))))
+                    contact_rows.append((len(jacs), jq, jv))
+                    jacs.append(None)
                     lows.append(np.zeros(len(rows)))
                     ups.append(np.zeros(len(rows)))
                     labs += [f"contact@{k}:{name}:{w}" for w in np.array(["z", "vx", "vy", "vz"])[rows]]
                 else:
                     vals.append(pos[name][2:3])
-                    jacs.append(self._node_jacobian(k, dpos[name][2:3], zeros, zeros))
+                    jacs.append(dP[name][2:3])
                     lows.append(np.zeros(1))
                     ups.append(np.full(1, np.inf))
                     kind = "stance_height" if name in mode.contacts else "clearance"
                     labs.append(f"{kind}@{k}:{name}")
+            if contact_rows:
+                cj = self._node_jacobian(k, np.vstack([c_[1] for c_ in contact_rows]),
+                                         np.vstack([c_[2] for c_ in contact_rows]),
+                                         np.zeros((sum(c_[1].shape[0] for c_ in contact_rows), nv)))
+                start = 0
+                for at, jq, _ in contact_rows:
+                    jacs[at] = cj[start:start + jq.shape[0]]
+                    start += jq.shape[0]
             blocks.append(Block("ground", np.concatenate(vals), np.vstack(jacs), np.concatenate(lows),
                                 np.concatenate(ups), labs))
             # arm-leg coupling (31) and self-avoidance (32)
@@ -434,19 +461,19 @@ class WalkingProblem:
             for arm, leg in (("l", "r"), ("r", "l")):
                 e1 = pos[f"wrist_{arm}"][0] - pos[f"shoulder_{arm}"][0]
                 e2 = pos[f"ankle_{leg}"][0] - pos[f"hip_{leg}"][0]
-                de1 = dpos[f"wrist_{arm}"][0] - dpos[f"shoulder_{arm}"][0]
-                de2 = dpos[f"ankle_{leg}"][0] - dpos[f"hip_{leg}"][0]
+                de1 = dP[f"wrist_{arm}"][0] - dP[f"shoulder_{arm}"][0]
+                de2 = dP[f"ankle_{leg}"][0] - dP[f"hip_{leg}"][0]
                 vals.append(e1 * e2)
-                jacs.append(self._node_jacobian(k, (e2 * de1 + e1 * de2)[None], zeros, zeros))
+                jacs.append((e2 * de1 + e1 * de2)[None])
                 labs.append(f"arm_leg@{k}:arm_{arm}")
             coupling = Block("arm_leg", np.array(vals), np.vstack(jacs), np.zeros(2), np.full(2, np.inf), labs)
             vals, jacs, labs = [], [], []
             for side in "rl":
                 d = pos[f"wrist_{side}"] - pos[f"hip_{side}"]
                 dist = float(np.linalg.norm(d))
-                dd = (d / max(dist, 1e-12)) @ (dpos[f"wrist_{side}"] - dpos[f"hip_{side}"])
+                dd = (d / max(dist, 1e-12)) @ (dP[f"wrist_{side}"] - dP[f"hip_{side}"])
                 vals.append(dist - WRIST_RADIUS - HIP_RADIUS)
-                jacs.append(self._node_jacobian(k, dd[None], zeros, zeros))
+                jacs.append(dd[None])
                 labs.append(f"self_avoidance@{k}:{side}")
             avoid = Block("self_avoidance", np.array(vals), np.vstack(jacs), np.zeros(2), np.full(2, np.inf), labs)
             blocks += [coupling, avoid]
@@ -455,7 +482,7 @@ class WalkingProblem:
                 vals, jacs, tg, labs = [], [], [], []
                 for name in mode.contacts:
                     vals.append(pos[name][:2])
-                    jacs.append(self._node_jacobian(k, dpos[name][:2], np.zeros((2, nv)), np.zeros((2, nv))))
+                    jacs.append(dP[name][:2])
                     tg.append(gp.contact_target(name, mode)[:2])
                     labs += [f"placement@{k}:{name}:{w}" for w in "xy"]
                 tg = np.concatenate(tg)
