@@ -345,14 +345,6 @@ class WalkingProblem:
                + d_cdd[:, None, :] * self.B2[k][None, :, None])
         return out.reshape(out.shape[0], -1)
 
-    def _node_position_jacobian(self, k: int, dy_dq) -> np.ndarray:
-        """:meth:`_node_jacobian` of quantities of q alone (no v, a dependence): the velocity and
-        acceleration terms, zero, are skipped."""
-        jac = self._root_jac_nodes[k]
-        perm = self.cmap.idx_v
-        d_c = np.concatenate([dy_dq[:, :6] @ jac.dq_dc, dy_dq[:, perm]], axis=1)
-        return (d_c[:, None, :] * self.B0[k][None, :, None]).reshape(d_c.shape[0], -1)
-
     def evaluate(self, x: np.ndarray) -> Evaluation:
         """Objective, residual, constraints and all Jacobians at ``x`` (cached)."""
         x = np.asarray(x, dtype=float)
@@ -418,7 +410,8 @@ class WalkingProblem:
             # the frames' position Jacobians in control-point space, one chain rule for all (the
             # chain rule is linear: the rows below are combinations of these)
             names = list(self.frames)
-            flat = self._node_position_jacobian(k, np.vstack([dpos[n] for n in names]))
+            flat_q = np.vstack([dpos[n] for n in names])
+            flat = self._node_jacobian(k, flat_q, np.zeros_like(flat_q), np.zeros_like(flat_q))
             dP = {n: flat[3 * i:3 * i + 3] for i, n in enumerate(names)}
             contact_rows = []   # (index in jacs, jq, jv) of the contact rows, one chain rule at the end
             # ground contact (29)
