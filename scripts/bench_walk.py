@@ -15,7 +15,7 @@ was not met in 3000 iterations; the effort-phase comparison therefore also recor
 iterates and reports when it first reached gaitkit's median result (objective at most the
 median objective, max violation within the tolerance): when SLSQP fails from q = 0, the speedup is
 SLSQP's time to its convergence over gaitkit's median, or if it does not converge, its time to
-gaitkit's median result, or a stated lower bound when it never gets there.
+gaitkit's median result, or a lower bound when it never gets there (printed ``>=X``).
 Run it single-threaded (``OMP_NUM_THREADS=1``) so that runs do not compete for the cores.
 
 Both solvers run the paper's two phases (feasibility from q = 0, then effort); SLSQP gets the same
@@ -110,7 +110,10 @@ def main() -> None:
         print(_row(f"sqp#{k}", res.summary, runs[-1][1]), flush=True)
     t_sqp = _repeated("sqp", runs)
     # the conditioning of the contact rows (the reason for the composite step; see README)
-    feas = solve(problem, problem.initial_guess(), sqp_settings, phase="feasibility")
+    feas = solve(problem, problem.initial_guess(), sqp_settings.replace(max_iterations=200), phase="feasibility")
+    if not feas.success:
+        print(f"WARNING: the feasibility phase for the common start did not converge ({feas.status}, max "
+              f"violation {feas.max_violation:.2e}): the effort-phase comparison starts from its best iterate")
     eq = problem.c_lower == problem.c_upper
     sv = np.linalg.svd(problem.constraints_jacobian(feas.x)[eq], compute_uv=False)
     print(f"equality Jacobian at the feasible point: {int(eq.sum())} rows, singular values "
@@ -159,7 +162,7 @@ def main() -> None:
     else:
         print("(SLSQP failed from q = 0 and never reached gaitkit's result from the feasible point: the "
               f"speedup is a lower bound, SLSQP's {t_slsqp2:.1f} s to its stop over gaitkit's {t_sqp2:.1f} s)")
-        print(f"speedup_vs_slsqp: {t_slsqp2 / t_sqp2:.2f}")
+        print(f"speedup_vs_slsqp: >={t_slsqp2 / t_sqp2:.2f}")
 
 
 def _time_to_target(problem, trail, t0: float, objective: float, tol: float):

@@ -137,3 +137,28 @@ def test_a_binding_trust_region_is_no_bound_multiplier_in_the_kkt_residual():
     full = solve(p, [0.0, 0.0], SQPSettings(trust_radius_initial=0.01, max_iterations=200))
     assert full.success
     np.testing.assert_allclose(full.x, [10.0, 0.0], atol=1e-3)
+
+
+@pytest.mark.parametrize("eps", [1e-3, 1.0])
+def test_inconsistent_qp_is_reported_infeasible(eps):
+    """Two equality rows that no step in the box |d_i| <= 0.01 meets.  With nearly parallel
+    rows (eps = 1e-3, like the walking contact rows) the reduced QP, whose box on the basic
+    variables is now inequality rows, runs to its limit without a verdict (ProxQP 0.8 does not
+    flag inconsistent inequality rows) and the plain QP decides; with eps = 1 the reduced solve
+    flags it itself.  Either way the verdict is primal infeasibility, unless the QP is known to be
+    consistent (feasible=True: no second solve)."""
+    A = np.array([[1.0, 1.0, 0.0], [1.0, 1.0 + eps, 0.0]])
+    b = -np.array([1e-4, 2e-4]) if eps < 0.1 else np.array([0.5, -0.5])
+    qp = (np.eye(3), np.array([0.0, 0.0, 1.0]), A, b, np.array([[1.0, 0.0, 1.0]]), np.array([-np.inf]),
+          np.array([1.0]), np.full(3, -0.01), np.full(3, 0.01))
+    holder = EliminatingHolder(3, 2, 1, SQPSettings())
+    res = holder.run(*qp, cold=True)
+    assert "PRIMAL_INFEASIBLE" in str(res.info.status)
+    assert holder.used_plain == (eps < 0.1)
+    told = holder.run(*qp, cold=True, feasible=True)
+    assert not holder.used_plain and "PRIMAL_INFEASIBLE" not in str(told.info.status)
+
+
+def test_rerun_before_any_solve_is_an_error():
+    with pytest.raises(RuntimeError, match="before any run"):
+        EliminatingHolder(N, N_EQ, N_IN, TIGHT).rerun_vectors(np.zeros(N_EQ), np.zeros(N_IN), np.zeros(N_IN))

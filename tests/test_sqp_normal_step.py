@@ -48,14 +48,12 @@ def _solve_at_zero(normal_step: bool, radius: float = 0.01):
 
 
 def test_plain_qp_is_inconsistent_inside_a_small_trust_region():
-    data, _, c, step = _solve_at_zero(normal_step=False)
-    _, _, _, J = _qp()
-    # no step in the box meets both equality rows: ProxQP reports it (equality rows in the QP) or
-    # stops at its iteration limit (rows eliminated: ProxQP 0.8 does not detect inconsistent
-    # inequality rows, here the trust region on the basic variable)
-    assert step.status in ("primal_infeasible", "max_iter")
-    eq = data.eq
-    assert np.max(np.abs(c[eq] + J[eq] @ step.d)) > 1e-5
+    _, qps, _, step = _solve_at_zero(normal_step=False)
+    assert not qps.consistent(step)
+    # with the equality rows eliminated (the default) the reduced QP runs to its limit and the
+    # plain QP decides: ProxQP's infeasibility verdict, as without the reduction
+    assert step.status == "primal_infeasible"
+    assert qps._normal.used_plain
 
 
 def test_normal_step_targets_make_the_qp_consistent_and_reduce_the_violation():

@@ -11,7 +11,7 @@ import proxsuite
 
 from .settings import SQPSettings
 
-__all__ = ["Holder", "STATUS", "configure"]
+__all__ = ["Holder", "OUT", "STATUS", "configure"]
 
 OUT = proxsuite.proxqp.QPSolverOutput
 STATUS = {

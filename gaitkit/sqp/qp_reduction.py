@@ -23,7 +23,11 @@ Why: ProxQP's cost per iteration grows with ``n + n_eq`` (its KKT factorisation)
 equalities, 128-819 inequality rows; 2-core Xeon, one thread): 2.43 s -> 1.44 s in all,
 reformulation included, steps equal to 1e-6, ``cond(A_B)`` 4-7 (the rows reach ProxQP
 orthonormalised, ``SQPSettings.qp_orthonormal_equalities``).  Rank-deficient ``A`` (or
-``k >= n``) goes to a plain :class:`~.qp_holder.Holder` unchanged.
+``k >= n``) goes to a plain :class:`~.qp_holder.Holder` unchanged, and so does a QP that the
+reduced ProxQP solve leaves at its iteration limit (unless known consistent): the reformulation
+has the same solutions, but an *inconsistent* QP (equality rows that the box cannot meet)
+becomes one with inconsistent inequality rows, which ProxQP 0.8 does not flag; it runs to its
+limit, and the plain QP then reports the infeasibility.
 """
 
 from __future__ import annotations
@@ -33,11 +37,12 @@ from types import SimpleNamespace
 import numpy as np
 import scipy.linalg as sla
 
-from .qp_holder import Holder
+from .qp_holder import OUT, Holder
 from .settings import SQPSettings
 
 __all__ = ["EliminatingHolder", "normal_holder"]
 
+MAX_ITER = OUT.PROXQP_MAX_ITER_REACHED
 _RANK_TOL = 1e-10   # |R_kk| / |R_11| of the pivoted QR below which A counts as rank deficient
 
 
@@ -76,8 +81,10 @@ class EliminatingHolder:
     def _plain_holder(self) -> Holder:
         if self._plain is None:
             self._plain = Holder(self.n, self.k, self.n_in, self.settings)
-        plain = self._plain.qp.settings
-        plain.eps_abs = self.reduced.qp.settings.eps_abs   # a polish asked of this holder
+        plain, asked = self._plain.qp.settings, self.reduced.qp.settings
+        # what a caller set on this holder (a polish: eps_abs) holds for the plain QP too
+        plain.eps_abs, plain.max_iter = asked.eps_abs, asked.max_iter
+        plain.eps_duality_gap_abs = asked.eps_duality_gap_abs
         return self._plain
 
     def _basis_of(self, A: np.ndarray):
@@ -95,10 +102,7 @@ class EliminatingHolder:
         """Solve the full QP (arguments as :meth:`Holder.run <.qp_holder.Holder.run>`)."""
         basis = self._basis_of(A)
         if basis is None:
-            self.used_plain, self._last = True, None
-            res = self._plain_holder().run(H, g, A, b, C, l, u, lb, ub, cold=cold, feasible=feasible)
-            self.warm = self._plain.warm
-            return res
+            return self._run_plain(H, g, A, b, C, l, u, lb, ub, feasible, cold=cold)
         self.used_plain = False
         B, N, lu = basis
         if self._basis is None or not np.array_equal(B, self._basis):
@@ -115,7 +119,18 @@ class EliminatingHolder:
         res = self.reduced.run(Hr, gr, None, None, Cr, Cr_l, Cr_u, lb[N], ub[N], cold=cold,
                                feasible=feasible)
         self.warm = self.reduced.warm
+        if res.info.status == MAX_ITER and not feasible:
+            # Likely inconsistent: the equality rows cannot be met inside the box.  ProxQP 0.8
+            # recognises that for equality rows, not for the inequality rows they became here, so
+            # the plain QP decides (and reports primal infeasibility as before the reduction).
+            return self._run_plain(H, g, A, b, C, l, u, lb, ub, feasible)
         return self._expand(res, d0)
+
+    def _run_plain(self, H, g, A, b, C, l, u, lb, ub, feasible, cold=True):
+        self.used_plain, self._last = True, None
+        res = self._plain_holder().run(H, g, A, b, C, l, u, lb, ub, cold=cold, feasible=feasible)
+        self.warm = self._plain.warm
+        return res
 
     def _vectors(self, b, l, u):
         """Reduced gradient and row bounds for right-hand sides ``b, l, u``; and ``d0``."""
@@ -154,6 +169,8 @@ class EliminatingHolder:
     def rerun_vectors(self, b, l, u):
         """Re-solve with new right-hand sides ``b, l, u`` (same matrices as the last solve)."""
         if self._last is None:
+            if self._plain is None:
+                raise RuntimeError("rerun_vectors before any run")
             return self._plain.rerun_vectors(b, l, u)
         gr, lo, hi, d0 = self._vectors(b, l, u)
         res = self.reduced.rerun_vectors(None, lo, hi, g=gr)
