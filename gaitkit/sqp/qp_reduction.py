@@ -66,11 +66,12 @@ class EliminatingHolder:
         self.n, self.k, self.n_in = n, n_eq, n_in
         self.settings = settings
         self.reduced = Holder(n - n_eq, 0, n_in + n_eq, settings)
-        self._plain: Holder | None = None    # built on first rank-deficient A
+        self._plain: Holder | None = None    # built on first use (see used_plain)
         self._basis: np.ndarray | None = None
         self._last = None                    # what rerun_vectors needs of the last solve
         self.warm = False
-        #: the last solve went through the plain QP (A rank deficient)
+        #: the last solve went through the plain QP (A rank deficient, or the reduced QP left
+        #: at its iteration limit)
         self.used_plain = False
 
     @property
@@ -113,7 +114,7 @@ class EliminatingHolder:
         Hr = HZ[N] + ZB.T @ HZ[B]
         Hr = 0.5 * (Hr + Hr.T)
         CZ = C[:, N] + C[:, B] @ ZB if C is not None else np.zeros((0, N.size))
-        self._last = (H, g, C, lb, ub, B, N, lu, ZB, HZ)
+        self._last = (H, g, C, lb, ub, B, N, lu, ZB)
         gr, Cr_l, Cr_u, d0 = self._vectors(b, l, u)
         Cr = np.vstack([CZ, ZB])
         res = self.reduced.run(Hr, gr, None, None, Cr, Cr_l, Cr_u, lb[N], ub[N], cold=cold,
@@ -134,7 +135,7 @@ class EliminatingHolder:
 
     def _vectors(self, b, l, u):
         """Reduced gradient and row bounds for right-hand sides ``b, l, u``; and ``d0``."""
-        H, g, C, lb, ub, B, N, lu, ZB, HZ = self._last
+        H, g, C, lb, ub, B, N, lu, ZB = self._last
         d0 = np.zeros(self.n)
         d0[B] = sla.lu_solve(lu, b)
         gd = g + H[:, B] @ d0[B]
@@ -148,7 +149,7 @@ class EliminatingHolder:
 
     def _expand(self, res, d0):
         """ProxQP's reduced result as the full QP's ``(x, y, z)``."""
-        H, g, C, lb, ub, B, N, lu, ZB, HZ = self._last
+        H, g, C, lb, ub, B, N, lu, ZB = self._last
         n_in, k = self.n_in, self.k
         dN = np.array(res.x)
         d = d0.copy()
