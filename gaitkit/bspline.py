@@ -94,6 +94,9 @@ class BSplineBasis:
         Duration ``T > 0`` of the motion, s.
     degree : int, optional
         Degree ``k >= 2`` of the spline (default 3, cubic), so that accelerations exist.
+    interior_knots : array_like, shape (m - degree - 1,), optional
+        Interior knots (s), strictly increasing inside ``(0, T)``; default uniform.  Knots at
+        the gait events let each polynomial piece cover one contact phase.
 
     Attributes
     ----------
@@ -112,9 +115,18 @@ class BSplineBasis:
 
     __slots__ = ("_m", "_duration", "_degree", "_knots")
 
-    def __init__(self, m: int, duration: float, degree: int = 3) -> None:
+    def __init__(self, m: int, duration: float, degree: int = 3, interior_knots=None) -> None:
         self._m, self._duration, self._degree = _validate_spline_parameters(m, duration, degree)
         knots = clamped_uniform_knots(self._m, self._duration, self._degree)
+        if interior_knots is not None:
+            inner = np.asarray(interior_knots, dtype=float)
+            n_inner = self._m - self._degree - 1
+            if inner.shape != (n_inner,) or not np.all(np.isfinite(inner)):
+                raise ValueError(f"interior_knots must be {n_inner} finite times for m={self._m}, "
+                                 f"degree={self._degree}, got {interior_knots!r}")
+            if n_inner and (inner[0] <= 0 or inner[-1] >= self._duration or np.any(np.diff(inner) <= 0)):
+                raise ValueError(f"interior_knots must increase strictly inside (0, {self._duration}), got {inner}")
+            knots[self._degree + 1:self._m] = inner
         knots.setflags(write=False)
         self._knots = knots
 
@@ -139,7 +151,9 @@ class BSplineBasis:
         return self._knots
 
     def __repr__(self) -> str:
-        return f"BSplineBasis(m={self._m}, duration={self._duration!r}, degree={self._degree})"
+        inner = self._knots[self._degree + 1:self._m]
+        return (f"BSplineBasis(m={self._m}, duration={self._duration!r}, degree={self._degree}, "
+                f"interior_knots={inner.tolist()!r})")
 
     # ------------------------------------------------------------------ basis matrices
     def matrices(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -96,7 +96,8 @@ def _cmd_walk(args: argparse.Namespace) -> int:
     gait = GaitParameters(speed=args.speed, step_length=args.step_length,
                           **({"alpha": args.alpha} if args.alpha is not None else {}),
                           **({"beta": args.beta} if args.beta is not None else {}))
-    settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval,
+    settings = WalkingSettings(formulation=args.formulation, control_points=args.control_points,
+                               nodes_per_interval=args.nodes_per_interval,
                                contact_nodes_per_interval=args.contact_nodes_per_interval,
                                height=args.height, mass=args.mass, backpack_kg=backpack_kg,
                                backpack_model=args.backpack_model, freeze=args.freeze)
@@ -116,6 +117,12 @@ def _cmd_walk(args: argparse.Namespace) -> int:
     print(f"{'converged' if s['success'] else 'NOT CONVERGED'}: {s['message']} | objective {s['objective']:.6g}, "
           f"max violation {s['max_violation']:.2e}, {s['iterations']} iterations, {s['wall_time_s']:.1f} s")
     print(f"result written to {out}/ (result.json, trajectory.npz)")
+    audit = s["audit"]
+    for check in audit["checks"]:
+        if not check["passed"]:
+            where = "" if check["where"] is None else f" ({check['where'][0]} at t = {check['where'][1]:.3f} s)"
+            print(f"gaitkit: audit: {check['name']} failed: {check['value']:.4g} {check['unit']} against the limit "
+                  f"{check['limit']:g}{where}", file=sys.stderr)
     if not s["success"]:
         print("most violated constraints:", file=sys.stderr)
         for name, value in s["most_violated"][:5]:
@@ -123,6 +130,10 @@ def _cmd_walk(args: argparse.Namespace) -> int:
         print(f"gaitkit: error: the solve did not converge ({s['status']}); the best iterate was saved, "
               "marked as not converged", file=sys.stderr)
         return 130 if s["status"] == "interrupted" else 1
+    if args.strict and not audit["passed"]:
+        print(f"gaitkit: error: the result fails the physics audit ({', '.join(audit['failed'])}); it was saved",
+              file=sys.stderr)
+        return 3
     return 0
 
 
@@ -207,6 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--view", action="store_true", help="show the skeleton in meshcat in the browser")
     p.set_defaults(func=_cmd_model)
 
+    from .walking.problem import FORMULATIONS
     from .walking.solve import SOLVERS, WALKING_ITERATIONS_PER_RUN
 
     w = sub.add_parser("walk", help="predict one symmetric walking step and write a result directory")
@@ -218,8 +230,14 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--out", default="results/walk", help="result directory (default %(default)s)")
     w.add_argument("--force", action="store_true", help="overwrite an existing result directory")
     w.add_argument("--solver", choices=SOLVERS, default="sqp", help="optimiser (default %(default)s)")
-    w.add_argument("--control-points", type=int, default=6, help="B-spline control points per DOF (default %(default)s)")
-    w.add_argument("--nodes-per-interval", type=int, default=2,
+    w.add_argument("--formulation", choices=tuple(FORMULATIONS), default="physical",
+                   help="physical (default: knots at the gait events, per-foot ground wrenches, balance on "
+                        "moments, friction) or paper (Xiang et al. 2009 as published)")
+    w.add_argument("--strict", action="store_true",
+                   help="exit with status 3 when the physics audit of the result fails")
+    w.add_argument("--control-points", type=int, default=None,
+                   help="B-spline control points per DOF (default 6; nodes per interval default 3 physical, 2 paper)")
+    w.add_argument("--nodes-per-interval", type=int, default=None,
                    help="constraint nodes per knot interval (default %(default)s)")
     w.add_argument("--contact-nodes-per-interval", type=int, default=None,
                    help="nodes per knot interval with the contact equalities, a divisor of "

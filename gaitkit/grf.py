@@ -36,13 +36,16 @@ are always in [0, 1]); keeping it in the support polygon is the optimiser's cons
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
 import pinocchio as pin
 
 __all__ = [
+    "FootLines",
     "contact_point",
+    "foot_split",
     "distribute_grf",
     "resolve_support",
     "split_weights",
@@ -226,3 +229,93 @@ def distribute_grf(
         joint_b, p_b = contact_point(model, data, frame_ids[1])
     grf, weights, _, _ = split_wrench(np.asarray(wrench, dtype=float), p_zmp, p_a, p_b)
     return grf, weights, np.array((joint_a, joint_b))
+
+
+# --------------------------------------------------------------------------- per-foot split
+class FootLines:
+    """The two contact lines of a double-support mode, for :func:`foot_split`.
+
+    Parameters
+    ----------
+    rear, front : (2,) or (3,) ground points (m) where the rear foot (A) and the front foot (B)
+        touch, e.g. the right toe and the left heel at left heel strike.  Each stands for a line
+        across its foot (the foot width), so the foot's centre of pressure lies on
+        ``x = rear[0]`` (resp. ``front[0]``) at a lateral offset from the point.
+    smoothing : N, the scale ``epsilon`` of the smooth floor of the vertical force used only in
+        the share of the horizontal force, ``Fz_s = (Fz + sqrt(Fz^2 + epsilon^2)) / 2`` (> 0 for
+        every Fz, so the split is defined at every state).
+    """
+
+    __slots__ = ("rear", "front", "smoothing")
+
+    def __init__(self, rear, front, smoothing: float):
+        self.rear = np.asarray(rear, float)[:2].copy()
+        self.front = np.asarray(front, float)[:2].copy()
+        if not self.front[0] - self.rear[0] > 0:
+            raise ValueError(f"foot lines: the front contact ({self.front[0]:.3f} m) must lie ahead of the rear "
+                             f"one ({self.rear[0]:.3f} m) along x")
+        if not smoothing > 0:
+            raise ValueError(f"smoothing must be positive, got {smoothing!r}")
+        self.smoothing = float(smoothing)
+
+
+def foot_split(wrench: np.ndarray, lines: FootLines, *, jacobian: bool = False):
+    """Ground wrench of each foot in double support, each foot pushing from under itself.
+
+    The paper's split (Eqs. 22-24, :func:`split_wrench`) gives both feet a share of the
+    resultant acting at the ZMP, which lies between the feet: neither foot's centre of pressure
+    (COP) is under that foot.  Here each foot's COP lies on its own contact line:
+
+    * vertical forces from the sagittal moment balance (linear in ``W``, no division by the
+      vertical force): ``Fz_B = (N_x - a_x Fz) / (b_x - a_x)``, ``Fz_A = Fz - Fz_B``, with
+      ``N = (-M_y, M_x)`` the "ZMP times Fz" moment about the origin;
+    * the lateral moment left over about the two lines, ``D = N_y - a_y Fz - (b_y - a_y) Fz_B``
+      (``D = Fz * delta``, delta the common lateral offset of the COPs from the points), and
+      the horizontal force and vertical moment are shared in the ratio
+      ``rho = Fz_B / Fz_s`` of the vertical loads.
+
+    The two wrenches add up to ``W`` exactly whatever the state; the feet push
+    (``Fz_A, Fz_B >= 0``) exactly when the ZMP lies between the lines, and both COPs are on their
+    soles when ``|D| <= (w / 2) Fz``: :mod:`gaitkit.walking.terms` imposes both.
+
+    Parameters
+    ----------
+    wrench : (6,) resultant ground wrench ``W = [F; M]``, world axes about the origin.
+    lines : the contact lines of the mode.
+    jacobian : also return ``d grf / d W``.
+
+    Returns
+    -------
+    grf : (2, 6) wrenches on the rear (A) and front (B) foot, world axes about the origin.
+    parts : dict with ``fz`` (2,) the vertical loads (A, B) and ``lateral_moment`` D (N m).
+    dgrf_dw : (2, 6, 6) or None.
+    """
+    w = np.asarray(wrench, float)
+    ax, ay = lines.rear
+    bx, by = lines.front
+    dx, dy = bx - ax, by - ay
+    eps = lines.smoothing
+    fx, fy, fz, mx, my, mz = w
+    fz_b = (-my - ax * fz) / dx
+    lat = mx - ay * fz - dy * fz_b
+    root = math.sqrt(fz * fz + eps * eps)
+    fz_s = 0.5 * (fz + root)
+    rho = fz_b / fz_s
+    wb = np.array((rho * fx, rho * fy, fz_b, by * fz_b + rho * lat, -bx * fz_b, rho * mz))
+    grf = np.stack((w - wb, wb))
+    parts = {"fz": np.array((fz - fz_b, fz_b)), "lateral_moment": float(lat)}
+    if not jacobian:
+        return grf, parts, None
+    # d/dW of fz_b, lat, fz_s, rho (rows over [fx, fy, fz, mx, my, mz])
+    d_fzb = np.array((0.0, 0.0, -ax / dx, 0.0, -1.0 / dx, 0.0))
+    d_lat = np.array((0.0, 0.0, -ay, 1.0, 0.0, 0.0)) - dy * d_fzb
+    d_fzs = np.array((0.0, 0.0, 0.5 * (1.0 + fz / root), 0.0, 0.0, 0.0))
+    d_rho = (d_fzb - rho * d_fzs) / fz_s
+    dwb = np.empty((6, 6))
+    dwb[0] = rho * np.eye(6)[0] + fx * d_rho
+    dwb[1] = rho * np.eye(6)[1] + fy * d_rho
+    dwb[2] = d_fzb
+    dwb[3] = by * d_fzb + rho * d_lat + lat * d_rho
+    dwb[4] = -bx * d_fzb
+    dwb[5] = rho * np.eye(6)[5] + mz * d_rho
+    return grf, parts, np.stack((np.eye(6) - dwb, dwb))

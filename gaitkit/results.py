@@ -24,6 +24,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import zipfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -94,8 +95,12 @@ def load_result(directory: str | Path) -> WalkResult:
     if version != FORMAT_VERSION:
         raise ValueError(f"{directory}/result.json has format version {version!r}; "
                          f"this gaitkit reads version {FORMAT_VERSION}")
-    with np.load(directory / "trajectory.npz", allow_pickle=False) as npz:
-        arrays = {k: npz[k] for k in npz.files}
+    try:
+        with np.load(directory / "trajectory.npz", allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except (zipfile.BadZipFile, EOFError, ValueError, OSError, KeyError) as exc:
+        raise ValueError(f"{directory}/trajectory.npz is truncated or corrupt ({type(exc).__name__}: {exc}); "
+                         f"solve again with gaitkit walk --force") from None
     missing = [k for k in REQUIRED_ARRAYS if k not in arrays]
     if missing:
         raise ValueError(f"{directory}/trajectory.npz lacks {', '.join(missing)}")

@@ -56,7 +56,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 import pinocchio as pin
 
-from gaitkit.grf import contact_point, resolve_support, split_wrench
+from gaitkit.grf import FootLines, contact_point, foot_split, resolve_support, split_wrench
 from gaitkit.zmp import (
     NoZMPError,
     check_free_flyer,
@@ -196,6 +196,8 @@ def two_step(
     loads: Sequence | None = None,
     derivatives: bool = True,
     fz_min: float | None = None,
+    foot_lines: FootLines | None = None,
+    zmp_required: bool = True,
 ) -> TwoStepResult:
     """Two-step algorithm at one time node: ZMP, GRF and real torques, Eqs. (14)-(24).
 
@@ -211,6 +213,12 @@ def two_step(
         anything with the load protocol described there), applied in both steps.
     derivatives : compute the Jacobians (dtau_d*, dzmp_d*, dgrf_d*, ...) too.
     fz_min : free-fall threshold (N); default 1e-3 body weights.
+    foot_lines : with a two-point mode, split the resultant by :func:`gaitkit.grf.foot_split`
+        (each foot's centre of pressure on its own contact line) instead of the paper's linear
+        split (nothing in it divides by the vertical force).
+    zmp_required : False: where there is no ZMP (vertical force <= ``fz_min``) ``zmp`` and
+        ``mz`` are NaN (derivatives zero) instead of raising ``NoZMPError``; with the per-foot
+        split (or in single support) the torques do not need the ZMP and stay defined.
 
     Returns
     -------
@@ -262,7 +270,13 @@ def two_step(
             Dw[:, :nv] = dw_dq
             bodies.append((J, w, Dw))
 
-    p_zmp, mz, Dzmp, Dmz = zmp_from_wrench(W, fz_min=fz_min, dwrench=DW)
+    if not zmp_required and W[2] <= fz_min:
+        # no ZMP, but the torques do not need one: report it as undefined
+        p_zmp, mz = np.full(3, np.nan), float("nan")
+        Dzmp = None if DW is None else np.zeros((3, 3 * nv))
+        Dmz = None if DW is None else np.zeros(3 * nv)
+    else:
+        p_zmp, mz, Dzmp, Dmz = zmp_from_wrench(W, fz_min=fz_min, dwrench=DW)
 
     joint_ids, points, jacobians, dpoints = [], [], [], []
     for frame_id in frame_ids:
@@ -276,7 +290,19 @@ def two_step(
             dp[:, :nv] = point_jacobian(J, p)
             dpoints.append(dp)
     two_points = len(frame_ids) == 2
-    grf, weights, Dgrf, Dweights = split_wrench(
+    if two_points and not zmp_required and foot_lines is None:
+        raise ValueError("zmp_required=False needs foot_lines in double support (the linear split uses the ZMP)")
+    if foot_lines is not None or not two_points and not zmp_required:
+        if two_points:
+            grf, parts, dgrf_dw = foot_split(W, foot_lines, jacobian=derivatives)
+            weights = parts["fz"] / W[2] if W[2] > fz_min else np.full(2, np.nan)
+            Dgrf = None if DW is None else np.einsum("fij,jk->fik", dgrf_dw, DW)
+        else:
+            grf, weights = np.stack((W, np.zeros(6))), np.array((1.0, 0.0))
+            Dgrf = None if DW is None else np.stack((DW, np.zeros_like(DW)))
+        Dweights = None if DW is None else np.zeros((2, 3 * nv))
+    else:
+        grf, weights, Dgrf, Dweights = split_wrench(
         W,
         p_zmp,
         points[0],
@@ -285,7 +311,7 @@ def two_step(
         dzmp=Dzmp,
         dp_a=dpoints[0] if derivatives else None,
         dp_b=dpoints[1] if derivatives and two_points else None,
-    )
+        )
 
     # Step 2: ground wrenches on the supporting joints.
     if two_points and joint_ids[0] == joint_ids[1]:

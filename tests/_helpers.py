@@ -48,13 +48,13 @@ def symmetric_step(problem, seed: int = 1, n_samples: int = 101) -> dict:
     return sample_trajectory(problem, x, n_samples)
 
 
-def two_step_finite_differences(model, data, q, v, a, *, mode, loads, keys, eps=1e-6):
+def two_step_finite_differences(model, data, q, v, a, *, mode, loads, keys, eps=1e-6, **options):
     """Central differences of the two-step outputs ``keys`` along the tangent space of q, and v, a.
 
     Returns ``(analytic TwoStepResult, {(key, "q"|"v"|"a"): array (..., nv)})``.
     """
     def outputs(q_, v_, a_):
-        res = two_step(model, data, q_, v_, a_, mode=mode, loads=loads, derivatives=False)
+        res = two_step(model, data, q_, v_, a_, mode=mode, loads=loads, derivatives=False, **options)
         return {key: np.asarray(getattr(res, key), dtype=float) for key in keys}
 
     fd = {}
@@ -74,7 +74,7 @@ def two_step_finite_differences(model, data, q, v, a, *, mode, loads, keys, eps=
                 columns[key].append((plus[key] - minus[key]) / (2 * eps))
         for key in keys:
             fd[key, var] = np.moveaxis(np.array(columns[key]), 0, -1)
-    return two_step(model, data, q, v, a, mode=mode, loads=loads), fd
+    return two_step(model, data, q, v, a, mode=mode, loads=loads, **options), fd
 
 
 def random_qp(seed: int, n: int, n_eq: int, n_in: int):

@@ -50,7 +50,7 @@ def result_dir(tmp_path_factory):
     from gaitkit.walking.output import sample_trajectory
     from gaitkit.walking.problem import WalkingProblem, WalkingSettings
 
-    p = WalkingProblem(settings=WalkingSettings(control_points=5))
+    p = WalkingProblem(settings=WalkingSettings(formulation="paper", control_points=5))
     x = p.initial_guess()
     arrays = sample_trajectory(p, x, 11)
     arrays["x"] = x
@@ -61,11 +61,14 @@ def result_dir(tmp_path_factory):
 
 
 @pytest.mark.parametrize("argv, needle", [
-    (["walk", "--control-points", "2", "--out", "{tmp}/w"], "control_points must be an integer >= 4"),
+    (["walk", "--control-points", "2", "--out", "{tmp}/w"], "control_points must be an integer >= 6"),
+    (["walk", "--formulation", "paper", "--control-points", "2", "--out", "{tmp}/w"],
+     "control_points must be an integer >= 4"),
     (["walk", "--nodes-per-interval", "0", "--out", "{tmp}/w"], "nodes_per_interval"),
     (["walk", "--starts", "0", "--out", "{tmp}/w"], "starts must be a positive integer"),
-    (["walk", "--nodes-per-interval", "4", "--contact-nodes-per-interval", "3", "--out", "{tmp}/w"],
-     "contact_nodes_per_interval"),
+    (["walk", "--formulation", "paper", "--nodes-per-interval", "4", "--contact-nodes-per-interval", "3",
+      "--out", "{tmp}/w"], "contact_nodes_per_interval"),
+    (["walk", "--contact-nodes-per-interval", "1", "--out", "{tmp}/w"], "applies to the paper formulation"),
     (["walk", "--alpha", "nan", "--out", "{tmp}/w"], "alpha must lie in (0, 1)"),
     (["walk", "--backpack=-5kg", "--out", "{tmp}/w"], "-5"),
     (["walk", "--backpack=1e9kg", "--out", "{tmp}/w"], "heavier than the subject"),
@@ -94,3 +97,18 @@ def test_view_html_refuses_to_overwrite_without_force(result_dir, tmp_path, caps
     target.write_text("keep me")
     assert main(["view", str(result_dir), "--html", str(target)]) == 2
     assert target.read_text() == "keep me" and "--force" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["plot", "export", "validate", "report"])
+def test_a_truncated_trajectory_is_a_one_line_error(command, result_dir, tmp_path, capsys):
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(result_dir, broken)
+    data = (broken / "trajectory.npz").read_bytes()
+    (broken / "trajectory.npz").write_bytes(data[: len(data) // 2])
+    code = main([command, str(broken)])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "trajectory.npz is truncated or corrupt" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1

@@ -16,7 +16,7 @@ from gaitkit.presets import neutral_coordinates
 from gaitkit.results import WalkResult, save_result
 from gaitkit.stride import build_strides
 from gaitkit.walking.output import sample_trajectory
-from gaitkit.walking.problem import WalkingProblem
+from gaitkit.walking.problem import WalkingProblem, WalkingSettings
 from _helpers import summary_of, symmetric_step
 
 I = DOF_NAMES.index
@@ -25,7 +25,7 @@ N_SAMPLES = 51
 
 @pytest.fixture(scope="module")
 def problem():
-    return WalkingProblem()
+    return WalkingProblem(settings=WalkingSettings(formulation="paper"))  # synthetic steps: the split never pulls
 
 
 

@@ -25,7 +25,7 @@ def make_result(directory, *, success=True, backpack_kg=0.0, spine_deg=-3.0):
     from gaitkit.walking.problem import WalkingProblem, WalkingSettings
 
     gait = GaitParameters()
-    problem = WalkingProblem(gait, WalkingSettings(backpack_kg=backpack_kg))
+    problem = WalkingProblem(gait, WalkingSettings(formulation="paper", backpack_kg=backpack_kg))
     P = problem.control_points(problem.initial_guess()).copy()
     s = np.linspace(0.0, 1.0, P.shape[0])
 

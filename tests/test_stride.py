@@ -11,7 +11,7 @@ from gaitkit.model import create_data
 from gaitkit.stride import (REFLECTION, build_strides, gait_events, mirror_step, reflect_point, reflect_wrench,
                             shift_wrench, stride_from_result, symmetry_residual)
 from gaitkit.two_step import two_step
-from gaitkit.walking.problem import WalkingProblem
+from gaitkit.walking.problem import WalkingProblem, WalkingSettings
 from _helpers import symmetric_step
 
 N_SAMPLES = 101
@@ -20,7 +20,7 @@ SIDE_SWAP = {"l": "r", "r": "l"}
 
 @pytest.fixture(scope="module")
 def problem():
-    return WalkingProblem()
+    return WalkingProblem(settings=WalkingSettings(formulation="paper"))  # synthetic steps: the split never pulls
 
 
 

@@ -18,7 +18,7 @@ from gaitkit.stride import build_strides
 from gaitkit.validation import (GRAVITY, PCT, QUANTITIES, limb_signals, load_reference, validate_result,
                                 write_validation_plots)
 from gaitkit.walking.output import sample_trajectory
-from gaitkit.walking.problem import WalkingProblem
+from gaitkit.walking.problem import WalkingProblem, WalkingSettings
 from _helpers import summary_of, symmetric_step
 
 I = DOF_NAMES.index
@@ -26,7 +26,7 @@ I = DOF_NAMES.index
 
 @pytest.fixture(scope="module")
 def problem():
-    return WalkingProblem()
+    return WalkingProblem(settings=WalkingSettings(formulation="paper"))  # synthetic steps: the split never pulls
 
 
 

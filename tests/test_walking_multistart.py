@@ -9,7 +9,7 @@ import gaitkit.walking.solve as solve_mod
 from gaitkit.results import WalkResult
 from gaitkit.walking.problem import WalkingSettings
 
-SMALL = WalkingSettings(control_points=5, nodes_per_interval=2)
+SMALL = WalkingSettings(formulation="paper", control_points=5, nodes_per_interval=2)
 
 
 def _fake(outcomes, seen):

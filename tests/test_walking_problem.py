@@ -59,9 +59,13 @@ def test_support_polygons_contain_their_contact_points():
         assert np.any(G @ outside > h)
 
 
-@pytest.fixture(scope="module")
-def small_problem():
-    return WalkingProblem(GaitParameters(), WalkingSettings(control_points=5, nodes_per_interval=2))
+SMALL = {"paper": WalkingSettings(formulation="paper", control_points=5, nodes_per_interval=2),
+         "physical": WalkingSettings(formulation="physical", control_points=6, nodes_per_interval=2)}
+
+
+@pytest.fixture(scope="module", params=list(SMALL))
+def small_problem(request):
+    return WalkingProblem(GaitParameters(), SMALL[request.param])
 
 
 @pytest.fixture(scope="module")
@@ -73,7 +77,9 @@ def trial_point(small_problem):
 
 
 BLOCKS = ["torque", "zmp", "contact", "clearance", "arm_leg", "self_avoidance", "placement", "vertical_grf",
-          "symmetry_q", "symmetry_v", "knee_mid_swing"]
+          "symmetry_q", "symmetry_v", "knee_mid_swing", "balance", "foot_load", "foot_cop", "friction"]
+ONLY = {"zmp": "paper", "placement": "paper", "balance": "physical", "foot_load": "physical",
+        "foot_cop": "physical", "friction": "physical"}
 
 
 @pytest.fixture(scope="module")
@@ -92,6 +98,8 @@ def fd_jacobian(small_problem, trial_point):
 @pytest.mark.parametrize("block", BLOCKS)
 def test_constraint_jacobian_matches_finite_differences(small_problem, trial_point, fd_jacobian, block):
     p, x = small_problem, trial_point
+    if ONLY.get(block, p.settings.formulation) != p.settings.formulation:
+        pytest.skip(f"{block} rows belong to the {ONLY[block]} formulation")
     ev = p.evaluate(x)
     rows = np.array([i for i, lab in enumerate(p.constraint_labels) if lab.split("@")[0].split(":")[0] == block])
     assert rows.size > 0
@@ -112,20 +120,20 @@ def test_objective_gradient_and_residual_jacobian(small_problem, trial_point):
 
 
 def test_problem_size_at_the_papers_discretisation():
-    p = WalkingProblem()
+    p = WalkingProblem(settings=WalkingSettings(formulation="paper"))
     counts = p.counts()
     assert counts["variables_full"] == 330  # 55 DOFs x 6 control points, as in the paper
     assert counts["variables_free"] == 330 - 19 * 6  # frozen DOFs eliminated
     assert counts["nodes"] == 7
-    dense = WalkingProblem(settings=WalkingSettings(nodes_per_interval=4)).counts()
+    dense = WalkingProblem(settings=WalkingSettings(formulation="paper", nodes_per_interval=4)).counts()
     assert 800 <= dense["constraints"] <= 1200  # the paper: 1036 (13 nodes)
-    paper = WalkingProblem(settings=WalkingSettings(nodes_per_interval=4, contact_nodes_per_interval=2)).counts()
+    paper = WalkingProblem(settings=WalkingSettings(formulation="paper", nodes_per_interval=4, contact_nodes_per_interval=2)).counts()
     assert paper["nodes"] == 13 and 900 <= paper["constraints"] <= 1100
     assert paper["equalities"] == counts["equalities"]  # the contact equalities of the default grid
 
 
 def test_contact_grid_writes_equalities_at_its_nodes_and_non_penetration_between():
-    p = WalkingProblem(settings=WalkingSettings(control_points=5, nodes_per_interval=2, contact_nodes_per_interval=1))
+    p = WalkingProblem(settings=WalkingSettings(formulation="paper", control_points=5, nodes_per_interval=2, contact_nodes_per_interval=1))
     assert p.contact_nodes.tolist() == [True, False, True, False, True]
     node = lambda lab: int(lab.split("@")[1].split(":")[0])  # noqa: E731
     contact = {node(lab) for lab in p.constraint_labels if lab.startswith("contact@")}
@@ -161,9 +169,9 @@ def test_bad_settings():
     with pytest.raises(ValueError, match="control_points"):
         WalkingSettings(control_points=3)
     with pytest.raises(ValueError, match="contact_nodes_per_interval"):
-        WalkingSettings(nodes_per_interval=4, contact_nodes_per_interval=3)
+        WalkingSettings(formulation="paper", nodes_per_interval=4, contact_nodes_per_interval=3)
     with pytest.raises(ValueError, match="backpack mass"):
         WalkingSettings(backpack_kg=-1.0)
     with pytest.raises(ValueError, match="x must be"):
-        WalkingProblem(settings=WalkingSettings(control_points=5, nodes_per_interval=1)).evaluate(np.zeros(3))
+        WalkingProblem(settings=WalkingSettings(formulation="paper", control_points=5, nodes_per_interval=1)).evaluate(np.zeros(3))
     assert math.isfinite(WalkingProblem().objective(WalkingProblem().initial_guess()))

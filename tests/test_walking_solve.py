@@ -23,7 +23,7 @@ from gaitkit.walking.problem import WalkingProblem, WalkingSettings
 from gaitkit.walking.solve import predict_walking
 
 TOL = 1e-3
-SMALL = WalkingSettings(control_points=5, nodes_per_interval=2)
+SMALL = WalkingSettings(formulation="paper", control_points=5, nodes_per_interval=2)
 
 
 @pytest.fixture(scope="module")
@@ -169,3 +169,29 @@ def test_walking_settings_default_and_pass_changes_through():
     assert (t.max_iterations, t.second_order_correction, t.verbose) == (7, True, True)
     with pytest.raises(TypeError):
         walking_sqp_settings(no_such_option=1)
+
+
+@pytest.mark.slow
+def test_default_physical_solve_converges_with_feet_pushing_from_under_themselves():
+    """The default formulation solved (about a minute on 2 cores): equilibrium and the audit."""
+    res = predict_walking(GaitParameters(), WalkingSettings(), verbose=False)
+    assert res.success, res.summary["message"]
+    problem = WalkingProblem(GaitParameters(), WalkingSettings())
+    mass = pin.computeTotalMass(problem.model)
+    t = res["t"]
+    fz = res["grf_left"][:, 2] + res["grf_right"][:, 2]
+    impulse = np.trapezoid(fz, t) if hasattr(np, "trapezoid") else np.trapz(fz, t)
+    assert impulse == pytest.approx(mass * 9.81 * problem.gait_params.duration, rel=0.02)
+    assert np.abs(res["tau"][:, :6]).max() < 1e-6 * np.abs(res["tau"]).max()  # the root is balanced
+    # in double support each loaded foot pushes from its own contact line, not from the ZMP
+    for k, tk in enumerate(t):
+        mode = problem.dynamics_mode(tk)
+        if len(mode.support) != 2:
+            continue
+        for point in mode.support:
+            w = res["grf_left" if point.endswith("_l") else "grf_right"][k]
+            if w[2] > 0.05 * mass * 9.81:
+                assert -w[4] / w[2] == pytest.approx(problem.gait.contact_target(point, mode)[0], abs=1e-9)
+    checks = {c["name"]: c for c in res.summary["audit"]["checks"]}
+    for name in ("torque_ratio", "contact_slip_speed", "friction_required"):
+        assert checks[name]["passed"], checks[name]

@@ -39,9 +39,10 @@ def sample_trajectory(problem: WalkingProblem, x: np.ndarray, n_samples: int = 1
     grf = {"l": np.zeros((n_samples, 6)), "r": np.zeros((n_samples, 6))}
     zmp = np.zeros((n_samples, 3))
     for k in range(n_samples):
-        mode = problem.gait.mode_at(t[k])
+        mode = problem.dynamics_mode(t[k])
         r = two_step(model, problem.data, q[k], v[k], a[k], mode=mode.support, loads=problem.loads,
-                     derivatives=False)
+                     derivatives=False, foot_lines=problem.foot_lines.get(mode.name),
+                     zmp_required=not problem.physical)
         tau[k], zmp[k] = r.tau, r.zmp
         for row, fid in enumerate(r.frame_ids):
             if fid < 0:

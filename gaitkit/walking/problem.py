@@ -53,6 +53,7 @@ from ..bspline import BSplineBasis
 from ..coordinates import CoordinateMap
 from ..dofs import BODY_DOF_NAMES, DOF_NAMES, DOF_TABLE, dof
 from ..gait import FOOT_POINTS, GaitModel, GaitParameters, polygon_halfplanes
+from ..grf import FootLines, foot_split
 from ..mirror import mirror_matrix
 from ..model import create_data, frame_id, load_model
 from ..presets import coordinate_bounds, neutral_coordinates
@@ -66,6 +67,18 @@ KNEE_TOLERANCE = math.radians(5.0)
 WRIST_RADIUS = 0.04  # m, assumed (Eq. 32, r1)
 HIP_RADIUS = 0.05  # m, assumed (Eq. 32, r2)
 MIN_FZ = 0.05  # body weights: least vertical ground force, keeps the ZMP defined (assumed)
+#: Friction coefficient the physical formulation allows the ground to supply.  Level walking
+#: needs about 0.15-0.25 (the peak ratio of shear to vertical force in early and late stance;
+#: Redfern et al. 2001, Ergonomics 44(13):1138-1166); 0.5 is a dry shoe-floor value below most
+#: measured ones (assumed, conservative), so it binds only on motions people would slip in.
+MU_FRICTION = 0.5
+#: Smoothing scale of the vertical force in the per-foot share of the horizontal force, body
+#: weights (:class:`gaitkit.grf.FootLines`): negligible at the loads of walking (the share
+#: differs from Fz_B / Fz by < 3e-5 at Fz >= 1 BW) and positive at any trial point.
+FZ_SMOOTHING = 0.01
+#: Per formulation, the defaults of the discretisation (see :class:`WalkingSettings`).
+FORMULATIONS = {"physical": {"control_points": 6, "nodes_per_interval": 3},
+                "paper": {"control_points": 6, "nodes_per_interval": 2}}
 
 
 class TrialPointError(ValueError):
@@ -78,9 +91,25 @@ class WalkingSettings:
 
     Attributes
     ----------
-    control_points : m, control points per coordinate (the paper: 6).
-    nodes_per_interval : constraint/quadrature nodes per knot interval (grid denser than knots).
-        The default 2 (knots and mid-points: 7 nodes for m = 6) keeps the stance-foot contact
+    formulation : ``"physical"`` (default) or ``"paper"``.
+
+        ``physical``: the spline's interior knots include the gait events (foot flat at
+        alpha T, heel off), so that every polynomial piece lies in one contact mode and the
+        events are constraint nodes; a contact that ends at a node is still held there (height
+        and velocity zero at lift-off); the ground wrench is split between the feet in double
+        support with each foot's centre of pressure on its own contact line
+        (:func:`gaitkit.grf.foot_split`); balance is written on moments (``N = Fz * zmp``
+        inside the support polygon scaled by ``Fz``; in double support both feet push and
+        both COPs lie on their soles), and the required friction is bounded
+        (``|F_t| <= MU_FRICTION Fz``).  Nothing divides by the vertical force, so every
+        function is defined at every point inside the bounds.
+
+        ``paper``: Xiang et al. (2009) as published: uniform knots, m = 6, the ZMP (a division
+        by Fz) inside the support polygon and the linear split of Eqs. (22)-(24) that puts both
+        feet's shares at the ZMP.
+    control_points : m, control points per coordinate (default 6, as the paper).
+    nodes_per_interval : constraint/quadrature nodes per knot interval (grid denser than knots;
+        default 3 physical, 2 paper).  For the paper's formulation the default 2 (knots and mid-points: 7 nodes for m = 6) keeps the stance-foot contact
         equalities (about 7 per node) fewer than the spline parameters that move that foot
         (pelvis and leg: 13 coordinates x m control points, less the symmetry rows); a denser
         grid over-determines them at m = 6 and the problem becomes infeasible (measured: 13
@@ -109,8 +138,9 @@ class WalkingSettings:
     backpack_model : ``"point"`` (the paper) or ``"rigid"`` (a rigid mass on the thorax).
     """
 
-    control_points: int = 6
-    nodes_per_interval: int = 2
+    formulation: str = "physical"
+    control_points: int | None = None
+    nodes_per_interval: int | None = None
     contact_nodes_per_interval: int | None = None
     preset: str = "gait"
     freeze: tuple[str, ...] = ()
@@ -120,11 +150,23 @@ class WalkingSettings:
     backpack_model: str = "point"
 
     def __post_init__(self):
-        if not isinstance(self.control_points, int) or self.control_points < 4:
-            raise ValueError(f"control_points must be an integer >= 4, got {self.control_points!r}")
+        if self.formulation not in FORMULATIONS:
+            raise ValueError(f"formulation must be one of {', '.join(FORMULATIONS)}, got {self.formulation!r}")
+        defaults = FORMULATIONS[self.formulation]
+        for name in ("control_points", "nodes_per_interval"):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, defaults[name])
+        least = 6 if self.formulation == "physical" else 4
+        if isinstance(self.control_points, bool) or not isinstance(self.control_points, int) or self.control_points < least:
+            why = " (knots at both gait events need two interior knots)" if least == 6 else ""
+            raise ValueError(f"control_points must be an integer >= {least} for the {self.formulation} formulation"
+                             f"{why}, got {self.control_points!r}")
         if not isinstance(self.nodes_per_interval, int) or self.nodes_per_interval < 1:
             raise ValueError(f"nodes_per_interval must be a positive integer, got {self.nodes_per_interval!r}")
         c = self.contact_nodes_per_interval
+        if c is not None and self.formulation == "physical":
+            raise ValueError(f"contact_nodes_per_interval={c!r} applies to the paper formulation; the physical one "
+                             "holds the contacts at its knots (the gait events among them)")
         if c is not None and (not isinstance(c, int) or c < 1 or self.nodes_per_interval % c):
             raise ValueError(f"contact_nodes_per_interval must be a positive integer dividing nodes_per_interval "
                              f"({self.nodes_per_interval}), got {c!r}")
@@ -140,6 +182,21 @@ class WalkingSettings:
             raise ValueError(f"backpack_model must be 'point' or 'rigid', got {self.backpack_model!r}")
         if not math.isfinite(self.backpack_kg) or self.backpack_kg < 0:
             raise ValueError(f"backpack mass must be a non-negative number of kg, got {self.backpack_kg!r}")
+
+
+def event_knots(m: int, gait: GaitParameters) -> np.ndarray:
+    """Interior knots (m - 4,) of a cubic spline with m control points that include the gait
+    events (foot flat alpha T and heel off): the three contact phases get one knot interval
+    each, and each further interval goes to the phase whose intervals are then longest (ties
+    to the earlier phase), splitting it uniformly."""
+    edges = (0.0, gait.t_foot_flat, gait.t_heel_off, gait.duration)
+    lengths = np.diff(edges)
+    count = [1, 1, 1]
+    for _ in range(m - 6):
+        per = [round(lengths[i] / count[i], 12) for i in range(3)]
+        count[int(np.argmax(per))] += 1
+    knots = [edges[i] + lengths[i] * j / count[i] for i in range(3) for j in range(count[i])]
+    return np.array(knots[1:])
 
 
 def point_velocity_derivatives(model, data, fid, p, J_lwa):
@@ -227,20 +284,51 @@ class WalkingProblem:
 
         T = self.gait_params.duration
         m = s.control_points
-        self.basis = BSplineBasis(m, T)
-        n_nodes = (m - 3) * s.nodes_per_interval + 1
-        self.t_nodes = np.linspace(0.0, T, n_nodes)
+        self.physical = s.formulation == "physical"
+        if self.physical:
+            self.basis = BSplineBasis(m, T, interior_knots=event_knots(m, self.gait_params))
+        else:
+            self.basis = BSplineBasis(m, T)
+        breaks = np.unique(self.basis.knots)
+        self.t_nodes = np.concatenate([np.linspace(a, b, s.nodes_per_interval + 1)[:-1]
+                                       for a, b in zip(breaks[:-1], breaks[1:])] + [breaks[-1:]])
+        n_nodes = self.t_nodes.size
         self.B0, self.B1, self.B2 = self.basis.matrices(self.t_nodes)
         self.modes = [self.gait.mode_at(t) for t in self.t_nodes]
-        stride = s.nodes_per_interval // (s.contact_nodes_per_interval or s.nodes_per_interval)
+        #: the support carrying the ground wrench at each node (:meth:`dynamics_mode`)
+        self.balance_modes = [self.dynamics_mode(t) for t in self.t_nodes]
+        #: contact points held (height and velocity zero) at each node: the mode's, and in the
+        #: physical formulation also those whose contact ends at that node (lift-off)
+        self.node_contacts = []
+        for k, t in enumerate(self.t_nodes):
+            held = list(self.modes[k].contacts)
+            if self.physical and k > 0:
+                before = self.gait.mode_at(t - 1e-9 * T)
+                held += [c for c in before.contacts if c not in held]
+            self.node_contacts.append(tuple(held))
+        self.foot_lines = {}
+        if self.physical:
+            for mode in {md.name: md for md in self.modes}.values():
+                if len(mode.support) == 2:
+                    rear, front = (self.gait.contact_target(c, mode) for c in mode.support)
+                    self.foot_lines[mode.name] = FootLines(rear, front, FZ_SMOOTHING * pin.computeTotalMass(model) * 9.81)
         #: nodes where the contact equalities (29) are written; elsewhere contacting points only
-        #: may not penetrate (z >= 0)
+        #: may not penetrate (z >= 0).  Physical formulation: the knots, with the point held in
+        #: place (position at its target and velocity zero): a cubic piece between two such
+        #: nodes keeps the point within the piece's interpolation error, while equalities at
+        #: further nodes of one piece are nearly dependent on those (measured: rank 139 of 151
+        #: equality rows at m = 6 with 3 nodes per interval) and over-determine the spline
         self.contact_nodes = np.zeros(n_nodes, bool)
-        self.contact_nodes[::stride] = True
+        if self.physical:
+            self.contact_nodes[np.isin(self.t_nodes, breaks)] = True
+            self._contact_rows = ([0, 1, 2, 3, 4, 5], [1, 2, 4, 5], [2, 5])
+        else:
+            stride = s.nodes_per_interval // (s.contact_nodes_per_interval or s.nodes_per_interval)
+            self.contact_nodes[::stride] = True
+            self._contact_rows = ([2, 3, 4, 5], [2, 4, 5], [2, 5])
         self._check_contact_grid()
-        w = np.full(n_nodes, T / (n_nodes - 1))
-        w[[0, -1]] /= 2
-        self.quad_weights = w  # trapezoid
+        gaps = np.diff(self.t_nodes)
+        self.quad_weights = np.concatenate([[gaps[0]], gaps[1:] + gaps[:-1], [gaps[-1]]]) / 2  # trapezoid
 
         # bounds and frozen-variable elimination
         lo, hi = coordinate_bounds(self.skeleton, s.preset, freeze=s.freeze)
@@ -262,6 +350,16 @@ class WalkingProblem:
         #: at a trial point without a ZMP, return NaN (solvers backtrack) instead of raising
         self.nan_on_free_fall = True
         self._ensure_layout()  # fixes the constraint rows (c_lower, c_upper, labels)
+
+    def dynamics_mode(self, t: float):
+        """The contact mode whose support carries the ground wrench at time t: the gait's, except
+        that in the physical formulation t = T is still the single support that ends there (up
+        to heel strike the left forefoot alone carries the body; the right heel's load starts
+        after T, as at t = 0 of the mirrored step).  The contacts at T stay heel strike's."""
+        T = self.gait_params.duration
+        if self.physical and t >= T * (1 - 1e-12):
+            return self.gait.mode_at(T * (1 - 1e-9))
+        return self.gait.mode_at(t)
 
     def _check_contact_grid(self) -> None:
         """Every stretch of nodes where a foot point touches the ground must hold a contact
@@ -366,9 +464,10 @@ class WalkingProblem:
         node_out = {"tau": [], "zmp": [], "grf": [], "weights": [], "frame_ids": [], "joint_ids": [], "wrench": []}
         tmax = self.tau_max
         for k in range(len(self.t_nodes)):
-            mode = self.modes[k]
+            mode = self.balance_modes[k]
             try:
-                r = two_step(model, data, q[k], v[k], a[k], mode=mode.support, loads=self.loads, derivatives=True)
+                r = two_step(model, data, q[k], v[k], a[k], mode=mode.support, loads=self.loads, derivatives=True,
+                             foot_lines=self.foot_lines.get(mode.name), zmp_required=not self.physical)
             except NoZMPError as err:
                 if not self.nan_on_free_fall or self._layout is None:
                     raise TrialPointError(f"node {k} (t = {self.t_nodes[k]:.3f} s): {err}") from err
@@ -376,13 +475,14 @@ class WalkingProblem:
             for key in node_out:
                 node_out[key].append(getattr(r, key))
             tau_b = r.tau[self.body_v]
-            # one chain rule for the node's dynamic rows (torques, F_z, ZMP): the per-call overhead
-            # of _node_jacobian, not its arithmetic, dominated the evaluation
+            # one chain rule for the node's dynamic rows (torques, ground wrench, ZMP): the per-call
+            # overhead of _node_jacobian, not its arithmetic, dominated the evaluation
             bv, nb = self.body_v, self.body_v.size
-            dyn = self._node_jacobian(k, *(np.vstack([dt[bv], dw[2:3], dz[:2]]) for dt, dw, dz in (
+            dyn = self._node_jacobian(k, *(np.vstack([dt[bv], dw, dz[:2]]) for dt, dw, dz in (
                 (r.dtau_dq, r.dwrench_dq, r.dzmp_dq), (r.dtau_dv, r.dwrench_dv, r.dzmp_dv),
                 (r.dtau_da, r.dwrench_da, r.dzmp_da))))
-            jt, fz_jac, zj = dyn[:nb], dyn[nb:nb + 1], dyn[nb + 1:nb + 3]
+            jt, wj, zj = dyn[:nb], dyn[nb:nb + 6], dyn[nb + 6:nb + 8]
+            fz_jac = wj[2:3]
             # rows scaled by |tau|max: the limit is [-1, 1] and the tolerance relative to the strength
             blocks.append(Block("torque", tau_b / tmax, jt / tmax[:, None], -np.ones_like(tmax), np.ones_like(tmax),
                                 [f"torque@{k}:{n}" for n in BODY_DOF_NAMES]))
@@ -392,10 +492,13 @@ class WalkingProblem:
             sw = math.sqrt(self.quad_weights[k])
             res_rows.append(sw * tau_b / tmax)
             res_jac.append((sw / tmax)[:, None] * jt)
-            # ZMP in the support polygon (30)
-            G, h = polygon_halfplanes(gp.support_polygon(mode))
-            blocks.append(Block("zmp", G @ r.zmp[:2], G @ zj, np.full(len(h), -np.inf), h,
-                                [f"zmp@{k}:edge{i}" for i in range(len(h))]))
+            if self.physical:
+                blocks += self._balance_blocks(k, mode, r.wrench, wj)
+            else:
+                # ZMP in the support polygon (30)
+                G, h = polygon_halfplanes(gp.support_polygon(mode))
+                blocks.append(Block("zmp", G @ r.zmp[:2], G @ zj, np.full(len(h), -np.inf), h,
+                                    [f"zmp@{k}:edge{i}" for i in range(len(h))]))
             # kinematics of the marker points
             pin.computeForwardKinematicsDerivatives(model, kd, q[k], v[k], a[k])
             pin.updateFramePlacements(model, kd)
@@ -417,27 +520,33 @@ class WalkingProblem:
             # ground contact (29)
             vals, jacs, lows, ups, labs = [], [], [], [], []
             last = k == len(self.t_nodes) - 1
-            for name in FOOT_POINTS:
-                if name in mode.contacts and last:
+            held = self.node_contacts[k]
+            per_side = {"l": 0, "r": 0}  # contact points of each foot held so far at this node
+            for name in sorted(FOOT_POINTS, key=lambda n: held.index(n) if n in held else len(held)):
+                if name in self.modes[k].contacts and last:
+                    per_side[name[-1]] += 1
                     continue  # implied by the contacts at t = 0 and the symmetry (33): see module doc
-                if name in mode.contacts and self.contact_nodes[k]:
-                    # the second contact point of a foot drops v_x: along the foot its velocity
-                    # equals the first point's (rigid rear foot; the ball is the MTP centre)
-                    rows = [0, 1, 2, 3] if name == mode.contacts[0] or name[-1] != mode.contacts[0][-1] else [0, 2, 3]
-                    vals.append(np.concatenate([[pos[name][2]], vel[name]])[rows])
-                    jq = np.vstack([dpos[name][2:3], dvel_dq[name]])[rows]
-                    jv = np.vstack([zeros, dvel_dv[name]])[rows]
+                if name in held and self.contact_nodes[k]:
+                    # rows among (x, y, z, vx, vy, vz) of the point; a foot's second point drops x and
+                    # v_x (along the foot they follow from the first: rigid rear foot, the ball at the
+                    # MTP centre), a third (heel, ball and toe at heel off) also y and v_y
+                    rows = self._contact_rows[per_side[name[-1]]]
+                    per_side[name[-1]] += 1
+                    target = np.concatenate([self.gait.contact_target(name, mode), np.zeros(3)])[rows]
+                    vals.append(np.concatenate([pos[name], vel[name]])[rows])
+                    jq = np.vstack([dpos[name], dvel_dq[name]])[rows]
+                    jv = np.vstack([np.zeros((3, nv)), dvel_dv[name]])[rows]
                     contact_rows.append((len(jacs), jq, jv))
                     jacs.append(None)
-                    lows.append(np.zeros(len(rows)))
-                    ups.append(np.zeros(len(rows)))
-                    labs += [f"contact@{k}:{name}:{w}" for w in np.array(["z", "vx", "vy", "vz"])[rows]]
+                    lows.append(target)
+                    ups.append(target)
+                    labs += [f"contact@{k}:{name}:{w}" for w in np.array(["x", "y", "z", "vx", "vy", "vz"])[rows]]
                 else:
                     vals.append(pos[name][2:3])
                     jacs.append(dP[name][2:3])
                     lows.append(np.zeros(1))
                     ups.append(np.full(1, np.inf))
-                    kind = "stance_height" if name in mode.contacts else "clearance"
+                    kind = "stance_height" if name in held else "clearance"
                     labs.append(f"{kind}@{k}:{name}")
             if contact_rows:
                 cj = self._node_jacobian(k, np.vstack([c_[1] for c_ in contact_rows]),
@@ -470,8 +579,8 @@ class WalkingProblem:
                 labs.append(f"self_avoidance@{k}:{side}")
             avoid = Block("self_avoidance", np.array(vals), np.vstack(jacs), np.zeros(2), np.full(2, np.inf), labs)
             blocks += [coupling, avoid]
-            # foot placement (35) at t = 0 and T
-            if k == 0:
+            # foot placement (35) at t = 0 and T (the physical formulation holds positions in its contact rows)
+            if k == 0 and not self.physical:
                 vals, jacs, tg, labs = [], [], [], []
                 for name in mode.contacts:
                     vals.append(pos[name][:2])
@@ -500,6 +609,42 @@ class WalkingProblem:
                         nodes={k: np.array(v_) for k, v_ in node_out.items()})
         self._cache = ev
         return ev
+
+    def _balance_blocks(self, k: int, mode, wrench: np.ndarray, dwrench: np.ndarray) -> list[Block]:
+        """Balance and friction rows of the physical formulation at node k, on the ground
+        wrench ``W`` (6,) and its Jacobian (6, m*55): all linear or quadratic in ``W``.
+
+        Single support: the COP (= ZMP) inside the stance foot's polygon, ``G N - h Fz <= 0``
+        with ``N = (-M_y, M_x) = Fz * zmp`` (Eq. 30 multiplied by Fz > 0).  Double support
+        (:func:`gaitkit.grf.foot_split`): both feet push, ``Fz_A, Fz_B >= 0``, and both COPs
+        lie across their soles, ``|D| <= (w / 2) Fz``.  Every node: friction cone
+        ``MU^2 Fz^2 - Fx^2 - Fy^2 >= 0``.  Rows in body weights (times metres for moments)."""
+        bw = self.body_weight
+        fx, fy, fz = wrench[:3]
+        if len(mode.support) == 1:
+            G, h = polygon_halfplanes(self.gait.support_polygon(mode))
+            A = np.zeros((len(h), 6))
+            A[:, 4], A[:, 3], A[:, 2] = -G[:, 0], G[:, 1], -h
+            rows = [Block("balance", A @ wrench / bw, A @ dwrench / bw, np.full(len(h), -np.inf), np.zeros(len(h)),
+                          [f"balance@{k}:{mode.name}:edge{i}" for i in range(len(h))])]
+        else:
+            lines = self.foot_lines[mode.name]
+            (ax, ay), (bx, by) = lines.rear, lines.front
+            dx, dy = bx - ax, by - ay
+            fz_b = np.array((0.0, 0.0, -ax / dx, 0.0, -1.0 / dx, 0.0))   # Fz_B as a row on W
+            fz_a = np.eye(6)[2] - fz_b
+            lat = np.array((0.0, 0.0, -ay, 1.0, 0.0, 0.0)) - dy * fz_b  # D
+            half = self.skeleton.foot_width / 2
+            A = np.vstack([fz_a, fz_b, lat - half * np.eye(6)[2], -lat - half * np.eye(6)[2]])
+            rows = [Block("foot_load", A[:2] @ wrench / bw, A[:2] @ dwrench / bw, np.zeros(2), np.full(2, np.inf),
+                          [f"foot_load@{k}:{mode.name}:{c}" for c in mode.support]),
+                    Block("foot_cop", A[2:] @ wrench / bw, A[2:] @ dwrench / bw, np.full(2, -np.inf), np.zeros(2),
+                          [f"foot_cop@{k}:{mode.name}:{w}" for w in ("left", "right")])]
+        mu2 = MU_FRICTION ** 2
+        cone = (mu2 * fz * fz - fx * fx - fy * fy) / bw ** 2
+        dcone = (2 * mu2 * fz * dwrench[2] - 2 * fx * dwrench[0] - 2 * fy * dwrench[1]) / bw ** 2
+        rows.append(Block("friction", np.array([cone]), dcone[None], np.zeros(1), np.full(1, np.inf), [f"friction@{k}"]))
+        return rows
 
     def _undefined(self, x: np.ndarray) -> Evaluation:
         """The evaluation at a point where the dynamics are undefined (no ZMP at some node):

@@ -22,6 +22,8 @@ import numpy as np
 from ..gait import GaitParameters
 from ..results import FORMAT_VERSION, WalkResult, file_sha256
 from ..urdf import PROJECT_ROOT, default_urdf_path, skeleton_to_urdf
+from ..runtime import deterministic_runtime, provenance
+from .audit import audit_step, format_audit
 from .output import contact_drift, sample_trajectory
 from .problem import WalkingProblem, WalkingSettings
 
@@ -114,9 +116,22 @@ def predict_walking(gait: GaitParameters | None = None, settings: WalkingSetting
         ``summary["starts"]``.  The problem has many local minima, so this trades time for a
         better one.  An interrupt stops the starts and keeps the best of those done, marked
         as interrupted.
+
+    The solve runs in :func:`gaitkit.runtime.deterministic_runtime` (one-thread BLAS/OpenMP
+    pools, fixed allocator), so the same inputs give the same arrays in every process; the
+    summary records the versions and machine (``provenance``) and the physics audit of the
+    result on a dense grid (``audit``, :mod:`gaitkit.walking.audit`).
     """
     if solver not in SOLVERS:
         raise ValueError(f"unknown solver {solver!r}; choose one of {', '.join(SOLVERS)}")
+    with deterministic_runtime():
+        return _predict(gait, settings, solver=solver, x0=x0, feasibility_first=feasibility_first,
+                        sqp_settings=sqp_settings, verbose=verbose, callback=callback, n_samples=n_samples,
+                        restarts=restarts, starts=starts, start_spread=start_spread)
+
+
+def _predict(gait, settings, *, solver, x0, feasibility_first, sqp_settings, verbose, callback, n_samples,
+             restarts, starts, start_spread) -> WalkResult:
     if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
         raise ValueError(f"starts must be a positive integer, got {starts!r}")
     if not (isinstance(start_spread, (int, float)) and math.isfinite(start_spread) and start_spread >= 0):
@@ -234,7 +249,11 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
         "most_violated": problem.most_violated(x, 10),
         "problem": problem.counts(),
         "contact_drift": contact_drift(problem, x),
+        "audit": audit_step(problem, x),
+        "provenance": provenance(),
     }
+    if verbose:
+        print(format_audit(summary["audit"]), flush=True)
     arrays = sample_trajectory(problem, x, n_samples)
     arrays["x"] = x
     return WalkResult(summary=summary, arrays=arrays)

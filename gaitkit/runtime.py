@@ -1,0 +1,120 @@
+"""One answer per input: the numerical runtime a solve runs in, and the record of it.
+
+Two things outside gaitkit's code changed its answers between processes:
+
+* **BLAS/OpenMP thread pools.**  A multi-threaded BLAS splits products differently with the
+  thread count, and the rounding of the sums changes with the split; on a loaded machine the
+  extra threads also cost (they wait for busy cores).  :func:`pinned_threads` pins every pool
+  that threadpoolctl finds (OpenBLAS, MKL, OpenMP) to one thread for the duration of a solve,
+  whatever ``OMP_NUM_THREADS`` says.
+* **Heap alignment of ProxQP's workspace.**  The same QP solved twice in one process can give
+  results that differ in the last bits (measured: 18 of 30 cold solves of one random dense QP
+  of 216 variables and 560 rows differed from the first), because the vectorised kernels'
+  handling of the workspace's first unaligned elements depends on where ``malloc`` put it, and
+  that depends on the history of the heap (hash seeds, imports, ...).  The SQP amplifies such
+  differences into different iterates.  glibc serves large blocks with ``mmap`` (page-aligned,
+  the same offset every time) but by default raises that threshold dynamically after frees, so
+  large blocks drift back into the heap; :func:`pinned_allocator` fixes the threshold
+  (``mallopt(M_MMAP_THRESHOLD, 64 KiB)``), after which the 30 solves agree bit for bit.  It is
+  process-wide and permanent (a no-op elsewhere than on glibc).
+
+:func:`provenance` records what produced a result: versions, machine, thread settings.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import os
+import platform
+import subprocess
+import sys
+from importlib import metadata
+from pathlib import Path
+
+#: glibc's ``M_MMAP_THRESHOLD`` parameter of ``mallopt`` and the value gaitkit fixes it at
+M_MMAP_THRESHOLD = -3
+MMAP_THRESHOLD_BYTES = 64 * 1024
+_allocator_pinned: bool | None = None
+
+
+def pinned_allocator() -> bool:
+    """Fix glibc's mmap threshold once per process (see the module doc); True if it is fixed."""
+    global _allocator_pinned
+    if _allocator_pinned is None:
+        _allocator_pinned = False
+        if sys.platform.startswith("linux"):
+            try:
+                libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+                _allocator_pinned = bool(libc.mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES))
+            except (OSError, AttributeError):
+                _allocator_pinned = False
+    return _allocator_pinned
+
+
+@contextlib.contextmanager
+def pinned_threads(limit: int = 1):
+    """Every BLAS and OpenMP pool limited to ``limit`` threads inside the block."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=limit):
+        yield
+
+
+@contextlib.contextmanager
+def deterministic_runtime():
+    """The runtime of every gaitkit solve: one-thread pools and the fixed allocator."""
+    pinned_allocator()
+    with pinned_threads(1):
+        yield
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _git_commit() -> str | None:
+    """The commit of the checkout gaitkit runs from, if it runs from one (else None)."""
+    root = Path(__file__).resolve().parent.parent
+    if not (root / ".git").exists():
+        return None
+    try:
+        out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def _version(dist: str) -> str | None:
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def provenance() -> dict:
+    """What produced a result: gaitkit (and its git commit from a checkout), Python and the
+    numerical libraries, the CPU, and the thread settings in force (plain JSON data)."""
+    from threadpoolctl import threadpool_info
+
+    pools = [{"api": p.get("internal_api"), "library": Path(p.get("filepath", "")).name,
+              "num_threads": p.get("num_threads")} for p in threadpool_info()]
+    return {
+        "gaitkit": _version("gaitkit"),
+        "git_commit": _git_commit(),
+        "python": platform.python_version(),
+        "versions": {name: _version(dist) for name, dist in (("pin", "pin"), ("proxsuite", "proxsuite"),
+                                                             ("numpy", "numpy"), ("scipy", "scipy"),
+                                                             ("threadpoolctl", "threadpoolctl"))},
+        "machine": {"cpu": _cpu_model(), "cores": os.cpu_count(), "platform": platform.platform()},
+        "threads": {"pools": pools, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
+                    "allocator_pinned": bool(_allocator_pinned)},
+    }

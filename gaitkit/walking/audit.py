@@ -1,0 +1,194 @@
+"""Physics audit of a predicted step on a dense uniform grid, independent of the solver's nodes.
+
+The NLP imposes its conditions at its nodes only; between them a spline may let the ZMP leave
+the feet, a torque pass its limit or a stance foot slide.  :func:`audit_step` re-evaluates the
+solved motion on ``n_samples`` uniform times of the step (default 201) with the same dynamics
+(:func:`gaitkit.two_step.two_step`, the formulation's own ground-wrench split) and Pinocchio's
+forward kinematics, and checks each physical condition there:
+
+============================  =========================================================  =========
+check                         quantity                                                   limit
+============================  =========================================================  =========
+``zmp_outside_support``       distance of the ZMP outside the support polygon of the      5 mm
+                              touching points (at their actual positions)
+``torque_ratio``              max |tau_i| / |tau_i|max over the body DOFs                1.02
+``contact_height``            max |z| of a point while it is in contact                   2 mm
+``contact_slip_speed``        max horizontal speed of a point in contact                  0.05 m/s
+``contact_slip_total``        horizontal path length of a point over one contact          5 mm
+``cop_outside_sole``          each loaded foot's COP outside its own sole polygon         5 mm
+``foot_pulling``              least vertical force of a foot in contact (body weights)    >= 0
+``friction_required``         max |F_t| / F_z of a foot carrying load                     0.5
+============================  =========================================================  =========
+
+The step's mirror image (the second half of the stride) has the same figures by the symmetry
+conditions (33), so the step is audited.  Contact times are those of the gait model (Table II),
+half-open, so that a point's contact ends where its lift-off event is.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+
+from ..dofs import BODY_DOF_NAMES
+from ..gait import FOOT_POINTS, _convex_hull
+from ..two_step import two_step
+from ..zmp import NoZMPError
+from .problem import MU_FRICTION, WalkingProblem
+
+#: The audit's limits (issue "Physically valid and reproducible"); friction from MU_FRICTION.
+LIMITS = {
+    "zmp_outside_support": 0.005,
+    "torque_ratio": 1.02,
+    "contact_height": 0.002,
+    "contact_slip_speed": 0.05,
+    "contact_slip_total": 0.005,
+    "cop_outside_sole": 0.005,
+    "foot_pulling": 0.0,
+    "friction_required": MU_FRICTION,
+}
+UNITS = {"zmp_outside_support": "m", "torque_ratio": "", "contact_height": "m", "contact_slip_speed": "m/s",
+         "contact_slip_total": "m", "cop_outside_sole": "m", "foot_pulling": "BW", "friction_required": ""}
+#: a foot is taken as loaded (COP and friction defined) above this vertical force (body weights)
+LOADED_BW = 0.01
+#: tolerance of the ``foot_pulling`` check, body weights (rounding of the split)
+PULL_TOLERANCE_BW = 1e-6
+
+
+def distance_outside(point: np.ndarray, polygon: np.ndarray) -> float:
+    """Euclidean distance (m) of a 2-D point outside a convex CCW polygon (0 inside).
+
+    A polygon of two vertices is a segment; of one, a point.
+    """
+    p = np.asarray(point, float)[:2]
+    v = np.asarray(polygon, float)
+    if len(v) >= 3:
+        edges = np.roll(v, -1, axis=0) - v
+        cross = edges[:, 0] * (p[1] - v[:, 1]) - edges[:, 1] * (p[0] - v[:, 0])
+        if np.all(cross >= -1e-15):
+            return 0.0
+    best = math.inf
+    for i in range(len(v)):
+        a, b = v[i], v[(i + 1) % len(v)]
+        ab = b - a
+        s = 0.0 if not ab @ ab else float(np.clip((p - a) @ ab / (ab @ ab), 0.0, 1.0))
+        best = min(best, float(np.linalg.norm(p - (a + s * ab))))
+    return best
+
+
+def _polygon(points: list[np.ndarray], half_width: float) -> np.ndarray:
+    """Convex hull of the touching points, each a segment across the foot width (Figs 5, 11)."""
+    corners = []
+    for p in points:
+        corners += [(p[0], p[1] - half_width), (p[0], p[1] + half_width)]
+    return _convex_hull(np.array(corners))
+
+
+def audit_step(problem: WalkingProblem, x: np.ndarray, n_samples: int = 201) -> dict:
+    """Check the physics of the step ``x`` on ``n_samples`` uniform times (see the module doc).
+
+    Returns
+    -------
+    dict with ``samples`` (int), ``passed`` (bool), ``failed`` (names of the failed checks) and
+    ``checks``: one dict per check with ``name, value, limit, unit, passed, where`` (the point
+    or DOF and the time of the worst value) -- plain JSON data.
+    """
+    if n_samples < 200:
+        raise ValueError(f"the audit needs at least 200 samples, got {n_samples!r}")
+    model, data, kd = problem.model, problem.data, problem.kin_data
+    T = problem.gait_params.duration
+    t = np.linspace(0.0, T, n_samples)
+    dt = t[1] - t[0]
+    B0, B1, B2 = problem.basis.matrices(t)
+    P = problem.control_points(x)
+    q, v, a = problem.cmap.to_pinocchio(B0 @ P, B1 @ P, B2 @ P)
+    bw = problem.body_weight
+    half = problem.skeleton.foot_width / 2
+    tmax = problem.tau_max
+    worst = {name: (-math.inf if name != "foot_pulling" else math.inf, None) for name in LIMITS}
+    slip_path = {name: 0.0 for name in FOOT_POINTS}
+    slip_worst = {name: 0.0 for name in FOOT_POINTS}
+    prev_touch = {name: None for name in FOOT_POINTS}
+
+    def keep(name, value, where, lower=False):
+        if (value < worst[name][0]) if lower else (value > worst[name][0]):
+            worst[name] = (float(value), where)
+
+    for k, tk in enumerate(t):
+        mode = problem.gait.mode_at(tk)  # the contacts
+        dyn = problem.dynamics_mode(tk)  # the support carrying the ground wrench
+        try:
+            r = two_step(model, data, q[k], v[k], a[k], mode=dyn.support, loads=problem.loads, derivatives=False,
+                         foot_lines=problem.foot_lines.get(dyn.name), zmp_required=not problem.physical)
+        except NoZMPError:  # the paper's split needs a ZMP: the ground would have to pull here
+            keep("foot_pulling", -math.inf, ["no ZMP (free fall)", float(tk)], lower=True)
+            continue
+        ratio = np.abs(r.tau[problem.body_v]) / tmax
+        i = int(np.argmax(ratio))
+        keep("torque_ratio", ratio[i], [BODY_DOF_NAMES[i], float(tk)])
+        pin.forwardKinematics(model, kd, q[k], v[k])
+        pin.updateFramePlacements(model, kd)
+        pos, vel = {}, {}
+        for name in FOOT_POINTS:
+            fid = problem.frames[name]
+            pos[name] = kd.oMf[fid].translation.copy()
+            vel[name] = pin.getFrameVelocity(model, kd, fid, pin.LOCAL_WORLD_ALIGNED).linear.copy()
+        # contacting points: height, slip speed, slip path over each contact
+        for name in FOOT_POINTS:
+            touching = name in mode.contacts
+            if touching:
+                keep("contact_height", abs(pos[name][2]), [name, float(tk)])
+                speed = float(np.hypot(*vel[name][:2]))
+                keep("contact_slip_speed", speed, [name, float(tk)])
+                if prev_touch[name] is not None:
+                    slip_path[name] += 0.5 * (prev_touch[name] + speed) * dt
+                    keep("contact_slip_total", slip_path[name], [name, float(tk)])
+                prev_touch[name] = speed
+            else:
+                prev_touch[name] = None
+                slip_path[name] = 0.0
+        # ZMP in the support polygon of the touching points, where a ZMP exists
+        if r.wrench[2] > LOADED_BW * bw:
+            poly = _polygon([pos[c] for c in dyn.contacts], half)
+            keep("zmp_outside_support", distance_outside(r.zmp[:2], poly), ["zmp", float(tk)])
+        # each loaded foot: COP on its own sole, vertical force, friction
+        for row, fid in enumerate(r.frame_ids):
+            if fid < 0:
+                continue
+            side = model.frames[int(fid)].name[-1]
+            w = r.grf[row]
+            if len(dyn.support) == 1:
+                w = r.wrench  # single support: the whole resultant on the stance foot
+            fz = float(w[2])
+            keep("foot_pulling", fz / bw, [f"foot_{side}", float(tk)], lower=True)
+            if fz > LOADED_BW * bw:
+                cop = np.array((-w[4] / fz, w[3] / fz))
+                sole = _polygon([pos[c] for c in dyn.contacts if c[-1] == side], half)
+                keep("cop_outside_sole", distance_outside(cop, sole), [f"foot_{side}", float(tk)])
+                keep("friction_required", float(np.hypot(w[0], w[1])) / fz, [f"foot_{side}", float(tk)])
+    checks = []
+    for name, limit in LIMITS.items():
+        value, where = worst[name]
+        if not math.isfinite(value):
+            value = 0.0 if where is None else float(value)
+        passed = value >= limit - PULL_TOLERANCE_BW if name == "foot_pulling" else value <= limit
+        checks.append({"name": name, "value": value, "limit": limit, "unit": UNITS[name], "passed": bool(passed),
+                       "where": where})
+    failed = [c["name"] for c in checks if not c["passed"]]
+    return {"samples": int(n_samples), "passed": not failed, "failed": failed, "checks": checks}
+
+
+def format_audit(audit: dict) -> str:
+    """The audit as a fixed-width table, one line per check."""
+    lines = [f"physics audit on {audit['samples']} uniform samples of the step: "
+             f"{'all checks passed' if audit['passed'] else 'FAILED: ' + ', '.join(audit['failed'])}",
+             f"  {'check':<22} {'worst':>12} {'limit':>10}  {'':4} where"]
+    for c in audit["checks"]:
+        unit = c["unit"]
+        lim = f"{'>=' if c['name'] == 'foot_pulling' else '<='}{c['limit']:g}"
+        where = "" if c["where"] is None else f"{c['where'][0]} at t = {c['where'][1]:.3f} s"
+        lines.append(f"  {c['name']:<22} {c['value']:>12.4g} {lim:>10} {unit:<4} {'ok  ' if c['passed'] else 'FAIL'} "
+                     f"{where}")
+    return "\n".join(lines)

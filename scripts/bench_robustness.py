@@ -1,0 +1,75 @@
+"""Spread of the predicted step over perturbed starts (issue: a robust basin).
+
+Solves the default walking problem from the paper's q = 0 start and from ``--starts - 1``
+perturbations of it (seeded: 0.05 rad on every free angle's control points, 0.01 m on the
+translations), and prints the objective spread, the RMS spread of the hip, knee and ankle
+flexion curves and of the mean trunk lean against the lowest-effort solve, with the problem
+size and the audit verdict of each start.
+
+    python scripts/bench_robustness.py [--starts 10] [--formulation physical|paper]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from gaitkit.dofs import DOF_NAMES
+from gaitkit.runtime import provenance
+from gaitkit.walking.problem import FORMULATIONS, WalkingProblem, WalkingSettings
+from gaitkit.walking.solve import predict_walking
+
+CURVES = ("hip_flexion_r", "knee_angle_r", "ankle_angle_r", "hip_flexion_l", "knee_angle_l", "ankle_angle_l")
+TRANSLATIONS = ("pelvis_tx", "pelvis_ty", "pelvis_tz")
+
+
+def perturbed_start(problem: WalkingProblem, seed: int) -> np.ndarray:
+    x0 = problem.initial_guess()
+    if seed == 0:
+        return x0
+    dof = problem.free % len(DOF_NAMES)
+    scale = np.where(np.isin(dof, [DOF_NAMES.index(n) for n in TRANSLATIONS]), 0.01, 0.05)
+    rng = np.random.default_rng(seed)
+    return np.clip(x0 + scale * rng.standard_normal(x0.size), problem.x_lower, problem.x_upper)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--starts", type=int, default=10)
+    ap.add_argument("--formulation", choices=tuple(FORMULATIONS), default="physical")
+    args = ap.parse_args(argv)
+    settings = WalkingSettings(formulation=args.formulation)
+    problem = WalkingProblem(settings=settings)
+    print(f"problem: {problem.counts()}  formulation {args.formulation}")
+    runs = []
+    for seed in range(args.starts):
+        t0 = time.perf_counter()
+        res = predict_walking(settings=settings, x0=perturbed_start(problem, seed), verbose=False)
+        s = res.summary
+        runs.append(res)
+        print(f"start {seed}: {'converged' if s['success'] else 'NOT CONVERGED'} objective {s['objective']:.5f} "
+              f"iterations {s['iterations']} {time.perf_counter() - t0:.1f} s audit "
+              f"{'passed' if s['audit']['passed'] else 'failed: ' + ','.join(s['audit']['failed'])}", flush=True)
+    ok = [r for r in runs if r.summary["success"]]
+    print(f"converged: {len(ok)}/{len(runs)}")
+    if not ok:
+        return 1
+    obj = np.array([r.summary["objective"] for r in ok])
+    best = ok[int(np.argmin(obj))]
+    names = list(best["dof_names"])
+    print(f"objective: min {obj.min():.5f} max {obj.max():.5f} spread {100 * (obj.max() / obj.min() - 1):.2f} %")
+    for name in CURVES:
+        i = names.index(name)
+        rms = [np.degrees(np.sqrt(np.mean((r["coordinates"][:, i] - best["coordinates"][:, i]) ** 2))) for r in ok]
+        print(f"{name}: worst RMS difference to the lowest-effort solve {max(rms):.2f} deg")
+    lean = np.array([np.degrees(np.mean(r["coordinates"][:, names.index("pelvis_tilt")])) for r in ok])
+    print(f"mean pelvis tilt (trunk lean proxy): spread {lean.max() - lean.min():.2f} deg")
+    p = provenance()
+    print(f"machine: {p['machine']['cpu']}, {p['machine']['cores']} cores; python {p['python']}; {p['versions']}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

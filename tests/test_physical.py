@@ -1,0 +1,221 @@
+"""The physical formulation's pieces: the per-foot split, its derivatives through the two-step
+algorithm, the dense audit, and the deterministic runtime (one answer per input)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from _helpers import two_step_finite_differences
+
+from gaitkit.gait import GaitModel, GaitParameters
+from gaitkit.grf import FootLines, foot_split
+from gaitkit.model import create_data, load_model
+from gaitkit.runtime import deterministic_runtime, pinned_allocator, provenance
+from gaitkit.skeleton import build_skeleton
+from gaitkit.two_step import two_step
+from gaitkit.walking.audit import audit_step, distance_outside
+from gaitkit.walking.problem import WalkingProblem, WalkingSettings
+
+LINES = FootLines([-0.42, -0.06], [0.0, 0.06], smoothing=7.0)
+
+
+def _walking_wrench(rng):
+    w = rng.standard_normal(6) * np.array([60.0, 20.0, 80.0, 30.0, 60.0, 5.0])
+    w[2] += 735.0
+    return w
+
+
+# --------------------------------------------------------------------------- foot split
+def test_foot_split_adds_up_and_puts_each_cop_on_its_own_line():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        w = _walking_wrench(rng)
+        grf, parts, _ = foot_split(w, LINES)
+        np.testing.assert_allclose(grf.sum(0), w, atol=1e-10)  # equilibrium with the resultant
+        np.testing.assert_allclose(grf[:, 2], parts["fz"])
+        offsets = []
+        for f, line in zip(grf, (LINES.rear, LINES.front)):
+            cop = np.array((-f[4] / f[2], f[3] / f[2]))
+            assert cop[0] == pytest.approx(line[0], abs=1e-12)  # on its own contact line
+            offsets.append(cop[1] - line[1])
+        if parts["fz"].min() > 0.1 * w[2]:  # the common lateral offset (up to the smoothing)
+            assert offsets[0] == pytest.approx(offsets[1], rel=1e-3, abs=1e-6)
+        # horizontal force shared like the vertical load (up to the smoothing)
+        np.testing.assert_allclose(grf[1, :2] * w[2], w[:2] * grf[1, 2], rtol=1e-4, atol=1e-4 * w[2] ** 2)
+
+
+def test_foot_split_loads_both_feet_exactly_when_the_zmp_is_between_the_lines():
+    for zmp_x, both in ((-0.3, True), (-0.01, True), (0.05, False), (-0.5, False)):
+        fz = 700.0
+        w = np.array([0.0, 0.0, fz, 0.0, -zmp_x * fz, 0.0])
+        _, parts, _ = foot_split(w, LINES)
+        assert (parts["fz"].min() >= 0) == both
+
+
+def test_foot_split_jacobian_matches_finite_differences_and_is_defined_without_load():
+    rng = np.random.default_rng(1)
+    for w in [_walking_wrench(rng) for _ in range(3)] + [np.array([5.0, 1.0, -20.0, 2.0, 3.0, 0.5]),
+                                                         np.zeros(6)]:
+        grf, _, jac = foot_split(w, LINES, jacobian=True)
+        assert np.all(np.isfinite(grf)) and np.all(np.isfinite(jac))
+        h = 1e-6 * max(1.0, np.abs(w).max())
+        fd = np.stack([(foot_split(w + h * e, LINES)[0] - foot_split(w - h * e, LINES)[0]) / (2 * h)
+                       for e in np.eye(6)], axis=-1)
+        np.testing.assert_allclose(jac, fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+
+
+def test_foot_lines_refuse_a_front_line_behind_the_rear_one():
+    with pytest.raises(ValueError, match="front contact"):
+        FootLines([0.1, 0.0], [0.0, 0.0], smoothing=1.0)
+
+
+# --------------------------------------------------------------------------- two-step with the split
+@pytest.fixture(scope="module")
+def gaitkit_model():
+    return load_model()
+
+
+def _state(model, seed):
+    rng = np.random.default_rng(seed)
+    q = pin.neutral(model)
+    q[2] = 0.95
+    q[7:] = 0.2 * rng.standard_normal(model.nq - 7)
+    return q, 0.3 * rng.standard_normal(model.nv), 0.5 * rng.standard_normal(model.nv)
+
+
+def test_two_step_with_foot_lines_balances_the_root_and_matches_finite_differences(gaitkit_model):
+    model = gaitkit_model
+    data = create_data(model)
+    q, v, a = _state(model, 3)
+    keys = ("tau", "grf", "wrench")
+    res, fd = two_step_finite_differences(model, data, q, v, a, mode=("toe_r", "heel_l"), loads=None, keys=keys,
+                                          foot_lines=LINES, zmp_required=False)
+    assert np.abs(res.tau[:6]).max() < 1e-8 * np.abs(res.tau).max()  # step 2 balances the free-flyer
+    for key in keys:
+        for var in "qva":
+            jac = np.asarray(getattr(res, f"d{key}_d{var}"))
+            num = fd[key, var]
+            scale = max(1.0, np.abs(num).max())
+            assert np.abs(jac - num).max() <= 2e-6 * scale, (key, var)
+
+
+def test_two_step_without_zmp_requirement_is_defined_in_free_fall(gaitkit_model):
+    model = gaitkit_model
+    data = create_data(model)
+    q, v, _ = _state(model, 4)
+    a = np.zeros(model.nv)
+    a[2] = -30.0  # falling faster than gravity: the ground would have to pull
+    for mode, lines in ((("toe_r", "heel_l"), LINES), (("heel_l",), None)):
+        r = two_step(model, data, q, v, a, mode=mode, foot_lines=lines, zmp_required=False)
+        assert r.wrench[2] < 0 and np.all(np.isnan(r.zmp))
+        assert np.all(np.isfinite(r.tau)) and np.all(np.isfinite(r.dtau_dq))
+
+
+# --------------------------------------------------------------------------- audit
+def test_distance_outside_a_polygon():
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    assert distance_outside([0.5, 0.5], square) == 0.0
+    assert distance_outside([1.5, 0.5], square) == pytest.approx(0.5)
+    assert distance_outside([2.0, 2.0], square) == pytest.approx(np.sqrt(2.0))
+    segment = np.array([[0.0, -0.05], [0.0, 0.05]])
+    assert distance_outside([0.003, 0.0], segment) == pytest.approx(0.003)
+
+
+def test_audit_flags_feet_that_slide_and_refuses_a_coarse_grid():
+    problem = WalkingProblem(settings=WalkingSettings(control_points=6, nodes_per_interval=2))
+    x = problem.initial_guess()  # rigid pose carried forward: the stance feet slide at walking speed
+    audit = audit_step(problem, x)
+    slip = next(c for c in audit["checks"] if c["name"] == "contact_slip_speed")
+    assert not slip["passed"] and slip["value"] > 0.5 * problem.gait_params.speed
+    assert "contact_slip_speed" in audit["failed"] and not audit["passed"]
+    json.dumps(audit)  # plain data
+    with pytest.raises(ValueError, match="at least 200"):
+        audit_step(problem, x, n_samples=50)
+
+
+def test_physical_formulation_places_knots_and_nodes_at_the_events():
+    gait = GaitParameters()
+    problem = WalkingProblem(gait, WalkingSettings(control_points=8))
+    for t_event in (gait.t_foot_flat, gait.t_heel_off):
+        assert np.isclose(problem.basis.knots, t_event).any()
+        assert np.isclose(problem.t_nodes, t_event).any()
+    # at foot flat the right toe's contact ends: it is still held there
+    k = int(np.argmin(np.abs(problem.t_nodes - gait.t_foot_flat)))
+    assert "toe_r" in problem.node_contacts[k] and "toe_r" not in problem.modes[k].contacts
+
+
+def test_physical_problem_is_defined_where_the_paper_has_no_zmp():
+    problem = WalkingProblem(settings=WalkingSettings(control_points=6, nodes_per_interval=2))
+    x = problem.initial_guess().copy()
+    # drop the pelvis fast in the middle of the step: free fall at some node
+    P = problem.control_points(x).copy()
+    P[2:4, 1] -= 0.5
+    x = problem.reduce_x(P.reshape(-1))
+    ev = problem.evaluate(np.clip(x, problem.x_lower, problem.x_upper))
+    assert np.all(np.isfinite(ev.constraints)) and np.all(np.isfinite(ev.constraints_jacobian))
+    assert np.isfinite(ev.objective)
+
+
+# --------------------------------------------------------------------------- one answer per input
+def test_repeated_proxqp_solves_agree_bit_for_bit_with_the_pinned_allocator():
+    import proxsuite
+
+    assert pinned_allocator() is sys.platform.startswith("linux")
+    rng = np.random.default_rng(0)
+    n, ne, ni = 216, 60, 500
+    M = rng.standard_normal((n, n))
+    args = (M @ M.T + np.eye(n), rng.standard_normal(n), rng.standard_normal((ne, n)), rng.standard_normal(ne),
+            rng.standard_normal((ni, n)), -np.ones(ni), np.ones(ni))
+    digests, junk = set(), []
+    for _ in range(8):
+        junk.append(np.empty(int(rng.integers(1, 1000))))  # move the heap between solves
+        qp = proxsuite.proxqp.dense.QP(n, ne, ni)
+        qp.settings.eps_abs = 1e-9
+        qp.init(*args)
+        qp.solve()
+        digests.add(hashlib.sha256(qp.results.x.tobytes()).hexdigest())
+    assert len(digests) == 1
+
+
+def test_provenance_records_versions_machine_and_threads():
+    with deterministic_runtime():
+        record = provenance()
+    assert record["python"] and record["versions"]["pin"] and record["versions"]["proxsuite"]
+    assert record["machine"]["cpu"] and record["machine"]["cores"] >= 1
+    assert all(p["num_threads"] == 1 for p in record["threads"]["pools"])
+    json.dumps(record)
+
+
+_SOLVE = textwrap.dedent("""
+    import hashlib, json, sys
+    import numpy as np
+    from gaitkit.walking.problem import WalkingSettings
+    from gaitkit.walking.solve import predict_walking, walking_sqp_settings
+    res = predict_walking(settings=WalkingSettings(control_points=6, nodes_per_interval=2),
+                          sqp_settings=walking_sqp_settings(max_iterations=8, verbose=False),
+                          verbose=False, restarts=0)
+    digest = {k: hashlib.sha256(np.ascontiguousarray(v).tobytes()).hexdigest() for k, v in sorted(res.arrays.items())}
+    s = res.summary
+    print(json.dumps({"arrays": digest, "objective": s["objective"], "iterations": s["iterations"],
+                      "audit": s["audit"]}))
+""")
+
+
+def test_two_processes_with_other_hash_seeds_and_thread_counts_give_identical_results():
+    outputs = []
+    for seed, threads in (("1", "1"), ("2", "2")):
+        env = dict(os.environ, PYTHONHASHSEED=seed, OMP_NUM_THREADS=threads, OPENBLAS_NUM_THREADS=threads)
+        out = subprocess.run([sys.executable, "-c", _SOLVE], env=env, capture_output=True, text=True, timeout=600,
+                             cwd=Path(__file__).resolve().parent.parent, check=True)
+        outputs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    assert outputs[0]["iterations"] > 0
+    assert outputs[0] == outputs[1]
