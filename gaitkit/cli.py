@@ -6,14 +6,22 @@ Every sub-command validates its input at the edge; a user error prints one line
 
 from __future__ import annotations
 
-import argparse
-import math
-import sys
+import os
 
-from .dofs import DOF_TABLE
-from .presets import PRESETS, frozen_dofs
-from .segments import LINKS, TABLE_I
-from .skeleton import REFERENCE_HEIGHT, REFERENCE_MASS, build_skeleton
+# The command is a process of its own: its BLAS/OpenMP pools start single-threaded, before numpy
+# loads them (the solves pin them to one thread anyway, gaitkit.runtime; an idle pool of worker
+# threads created at load still spun and took a core from a loaded machine).
+for _name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_name] = "1"
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+import sys  # noqa: E402
+
+from .dofs import DOF_TABLE  # noqa: E402
+from .presets import PRESETS, frozen_dofs  # noqa: E402
+from .segments import LINKS, TABLE_I  # noqa: E402
+from .skeleton import REFERENCE_HEIGHT, REFERENCE_MASS, build_skeleton  # noqa: E402
 
 
 class UserError(Exception):
@@ -236,7 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--strict", action="store_true",
                    help="exit with status 3 when the physics audit of the result fails")
     w.add_argument("--control-points", type=int, default=None,
-                   help="B-spline control points per DOF (default 6; nodes per interval default 3 physical, 2 paper)")
+                   help="B-spline control points per DOF (default 9 physical, 6 paper)")
     w.add_argument("--nodes-per-interval", type=int, default=None,
                    help="constraint nodes per knot interval (default %(default)s)")
     w.add_argument("--contact-nodes-per-interval", type=int, default=None,

@@ -53,11 +53,23 @@ def pinned_allocator() -> bool:
     return _allocator_pinned
 
 
+def _load_numerical_libraries() -> None:
+    """Load every library with a thread pool that a solve uses, so that the limits reach them:
+    threadpoolctl limits the pools loaded when the block starts, and scipy's own OpenBLAS
+    (scipy.linalg, first imported inside the SQP) otherwise arrived after it with two threads
+    -- measured: a solve then took another path in one of two runs, its worker spinning."""
+    import numpy  # noqa: F401
+    import pinocchio  # noqa: F401
+    import proxsuite  # noqa: F401
+    import scipy.linalg  # noqa: F401
+
+
 @contextlib.contextmanager
 def pinned_threads(limit: int = 1):
     """Every BLAS and OpenMP pool limited to ``limit`` threads inside the block."""
     from threadpoolctl import threadpool_limits
 
+    _load_numerical_libraries()
     with threadpool_limits(limits=limit):
         yield
 

@@ -25,8 +25,9 @@ CURVES = ("hip_flexion_r", "knee_angle_r", "ankle_angle_r", "hip_flexion_l", "kn
 TRANSLATIONS = ("pelvis_tx", "pelvis_ty", "pelvis_tz")
 
 
-def perturbed_start(problem: WalkingProblem, seed: int) -> np.ndarray:
-    x0 = problem.initial_guess()
+def perturbed_start(problem: WalkingProblem, seed: int, x0: np.ndarray) -> np.ndarray:
+    """The start ``x0`` of ``problem``, perturbed (seed > 0) by 0.05 rad N(0, 1) on the angles'
+    control points and 0.01 m N(0, 1) on the pelvis translations', kept inside the bounds."""
     if seed == 0:
         return x0
     dof = problem.free % len(DOF_NAMES)
@@ -46,7 +47,7 @@ def main(argv=None) -> int:
     runs = []
     for seed in range(args.starts):
         t0 = time.perf_counter()
-        res = predict_walking(settings=settings, x0=perturbed_start(problem, seed), verbose=False)
+        res = predict_walking(settings=settings, verbose=False, perturb=lambda prob, x: perturbed_start(prob, seed, x))
         s = res.summary
         runs.append(res)
         print(f"start {seed}: {'converged' if s['success'] else 'NOT CONVERGED'} objective {s['objective']:.5f} "

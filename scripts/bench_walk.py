@@ -16,7 +16,9 @@ iterates and reports when it first reached gaitkit's median result (objective at
 median objective, max violation within the tolerance): when SLSQP fails from q = 0, the speedup is
 SLSQP's time to its convergence over gaitkit's median, or if it does not converge, its time to
 gaitkit's median result, or a lower bound when it never gets there (printed ``>=X``).
-Run it single-threaded (``OMP_NUM_THREADS=1``) so that runs do not compete for the cores.
+gaitkit pins the BLAS/OpenMP pools to one thread during its solves (``gaitkit.runtime``), so
+the figures do not depend on ``OMP_NUM_THREADS``; ``--busy`` runs one CPU-bound process beside
+the bench to measure a loaded machine.
 
 Both solvers run the paper's two phases (feasibility from q = 0, then effort); SLSQP gets the same
 problem object (values and analytic Jacobians).  Figures depend on the machine: report them with it.
@@ -25,15 +27,16 @@ problem object (values and analytic Jacobians).  Figures depend on the machine: 
 from __future__ import annotations
 
 import argparse
-import os
-import platform
+import subprocess
+import sys
 import time
 
 import numpy as np
 
 from gaitkit.gait import GaitParameters
 from gaitkit.sqp import solve
-from gaitkit.walking.problem import WalkingProblem, WalkingSettings
+from gaitkit.runtime import provenance
+from gaitkit.walking.problem import FORMULATIONS, WalkingProblem, WalkingSettings
 from gaitkit.walking.scipy_solvers import solve_scipy
 from gaitkit.walking.solve import predict_walking, walking_sqp_settings
 
@@ -66,8 +69,11 @@ def _repeated(name, runs):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--control-points", type=int, default=WalkingSettings().control_points)
-    ap.add_argument("--nodes-per-interval", type=int, default=WalkingSettings().nodes_per_interval)
+    ap.add_argument("--formulation", choices=tuple(FORMULATIONS), default="physical")
+    ap.add_argument("--control-points", type=int, default=None, help="default: the formulation's")
+    ap.add_argument("--nodes-per-interval", type=int, default=None, help="default: the formulation's")
+    ap.add_argument("--busy", action="store_true",
+                    help="run one CPU-bound busy-loop process beside the bench (a loaded machine)")
     ap.add_argument("--contact-nodes-per-interval", type=int, default=None,
                     help="nodes per knot interval with the contact equalities (4 and 2: the paper's size)")
     ap.add_argument("--repeats", type=int, default=5,
@@ -82,11 +88,27 @@ def main() -> None:
     args = ap.parse_args()
     if args.repeats < 1:
         ap.error(f"--repeats must be at least 1, got {args.repeats}")
-    settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval,
+    settings = WalkingSettings(formulation=args.formulation, control_points=args.control_points,
+                               nodes_per_interval=args.nodes_per_interval,
                                contact_nodes_per_interval=args.contact_nodes_per_interval)
     gait = GaitParameters()
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
-          f"{platform.python_version()}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}")
+    prov = provenance()
+    print(f"machine: {prov['machine']['cpu']}, {prov['machine']['cores']} cores, Python {prov['python']}, "
+          f"{prov['versions']}; thread pools pinned by gaitkit during each solve; "
+          f"load: {'one busy-loop process beside the bench' if args.busy else 'the bench alone'}")
+    print(f"settings: formulation {settings.formulation}, m = {settings.control_points}, "
+          f"{settings.nodes_per_interval} nodes per interval")
+    busy = None
+    if args.busy:
+        busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        _bench(args, gait, settings)
+    finally:
+        if busy is not None:
+            busy.kill()
+
+
+def _bench(args, gait, settings) -> None:
     problem = WalkingProblem(gait, settings)
     x = problem.initial_guess()
     n_eval = 20
@@ -104,8 +126,8 @@ def main() -> None:
     runs = []
     for k in range(args.repeats):
         t = time.perf_counter()
-        res = predict_walking(gait, settings, solver="sqp", x0=_perturbed(problem, x, k), sqp_settings=sqp_settings,
-                              verbose=False)
+        res = predict_walking(gait, settings, solver="sqp", sqp_settings=sqp_settings, verbose=False,
+                              perturb=lambda prob, x0, k=k: _perturbed(prob, x0, k))
         runs.append((res, time.perf_counter() - t))
         print(_row(f"sqp#{k}", res.summary, runs[-1][1]), flush=True)
     t_sqp = _repeated("sqp", runs)

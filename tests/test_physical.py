@@ -199,10 +199,8 @@ _SOLVE = textwrap.dedent("""
     import hashlib, json, sys
     import numpy as np
     from gaitkit.walking.problem import WalkingSettings
-    from gaitkit.walking.solve import predict_walking, walking_sqp_settings
-    res = predict_walking(settings=WalkingSettings(control_points=6, nodes_per_interval=2),
-                          sqp_settings=walking_sqp_settings(max_iterations=8, verbose=False),
-                          verbose=False, restarts=0)
+    from gaitkit.walking.solve import predict_walking
+    res = predict_walking(settings=WalkingSettings(control_points=6), verbose=False)  # a whole solve
     digest = {k: hashlib.sha256(np.ascontiguousarray(v).tobytes()).hexdigest() for k, v in sorted(res.arrays.items())}
     s = res.summary
     print(json.dumps({"arrays": digest, "objective": s["objective"], "iterations": s["iterations"],
@@ -211,6 +209,8 @@ _SOLVE = textwrap.dedent("""
 
 
 def test_two_processes_with_other_hash_seeds_and_thread_counts_give_identical_results():
+    """numpy is imported first and scipy not at all before the solve (its OpenBLAS then loads
+    inside it): the pools must be pinned whatever was loaded when."""
     outputs = []
     for seed, threads in (("1", "1"), ("2", "2")):
         env = dict(os.environ, PYTHONHASHSEED=seed, OMP_NUM_THREADS=threads, OPENBLAS_NUM_THREADS=threads)

@@ -77,7 +77,7 @@ MU_FRICTION = 0.5
 #: differs from Fz_B / Fz by < 3e-5 at Fz >= 1 BW) and positive at any trial point.
 FZ_SMOOTHING = 0.01
 #: Per formulation, the defaults of the discretisation (see :class:`WalkingSettings`).
-FORMULATIONS = {"physical": {"control_points": 6, "nodes_per_interval": 3},
+FORMULATIONS = {"physical": {"control_points": 9, "nodes_per_interval": 3},
                 "paper": {"control_points": 6, "nodes_per_interval": 2}}
 
 
@@ -107,7 +107,8 @@ class WalkingSettings:
         ``paper``: Xiang et al. (2009) as published: uniform knots, m = 6, the ZMP (a division
         by Fz) inside the support polygon and the linear split of Eqs. (22)-(24) that puts both
         feet's shares at the ZMP.
-    control_points : m, control points per coordinate (default 6, as the paper).
+    control_points : m, control points per coordinate (default 9 physical: two knot intervals per
+        contact phase; 6 paper, as published).
     nodes_per_interval : constraint/quadrature nodes per knot interval (grid denser than knots;
         default 3 physical, 2 paper).  For the paper's formulation the default 2 (knots and mid-points: 7 nodes for m = 6) keeps the stance-foot contact
         equalities (about 7 per node) fewer than the spline parameters that move that foot
@@ -297,6 +298,19 @@ class WalkingProblem:
         self.modes = [self.gait.mode_at(t) for t in self.t_nodes]
         #: the support carrying the ground wrench at each node (:meth:`dynamics_mode`)
         self.balance_modes = [self.dynamics_mode(t) for t in self.t_nodes]
+        #: physical formulation, the foot-flat node: it ends double support, whose rear foot
+        #: touches at its toe line and the front one at its heel line only, so by the continuity
+        #: of the wrench (C2 splines) the rear foot is unloaded there and the COP is on the front
+        #: heel line.  The node keeps the double-support balance with the rear load fixed at 0
+        #: (one equality; the single-support polygon then holds by itself) -- the same torques
+        #: as single support, since the front foot carries the whole wrench
+        self.unloading = np.zeros(len(self.t_nodes), bool)
+        if self.physical:
+            for k in range(1, len(self.t_nodes) - 1):
+                before = self.gait.mode_at(self.t_nodes[k] - 1e-9 * T)
+                if len(before.support) == 2 and len(self.modes[k].support) == 1:
+                    self.balance_modes[k] = before
+                    self.unloading[k] = True
         #: contact points held (height and velocity zero) at each node: the mode's, and in the
         #: physical formulation also those whose contact ends at that node (lift-off)
         self.node_contacts = []
@@ -493,7 +507,7 @@ class WalkingProblem:
             res_rows.append(sw * tau_b / tmax)
             res_jac.append((sw / tmax)[:, None] * jt)
             if self.physical:
-                blocks += self._balance_blocks(k, mode, r.wrench, wj)
+                blocks += self._balance_blocks(k, mode, r.wrench, wj, unloaded_rear=bool(self.unloading[k]))
             else:
                 # ZMP in the support polygon (30)
                 G, h = polygon_halfplanes(gp.support_polygon(mode))
@@ -610,14 +624,15 @@ class WalkingProblem:
         self._cache = ev
         return ev
 
-    def _balance_blocks(self, k: int, mode, wrench: np.ndarray, dwrench: np.ndarray) -> list[Block]:
+    def _balance_blocks(self, k: int, mode, wrench: np.ndarray, dwrench: np.ndarray, *,
+                        unloaded_rear: bool = False) -> list[Block]:
         """Balance and friction rows of the physical formulation at node k, on the ground
         wrench ``W`` (6,) and its Jacobian (6, m*55): all linear or quadratic in ``W``.
 
         Single support: the COP (= ZMP) inside the stance foot's polygon, ``G N - h Fz <= 0``
         with ``N = (-M_y, M_x) = Fz * zmp`` (Eq. 30 multiplied by Fz > 0).  Double support
-        (:func:`gaitkit.grf.foot_split`): both feet push, ``Fz_A, Fz_B >= 0``, and both COPs
-        lie across their soles, ``|D| <= (w / 2) Fz``.  Every node: friction cone
+        (:func:`gaitkit.grf.foot_split`): both feet push, ``Fz_A, Fz_B >= 0`` (``Fz_A = 0`` with
+        ``unloaded_rear``, at foot flat), and both COPs lie across their soles, ``|D| <= (w / 2) Fz``.  Every node: friction cone
         ``MU^2 Fz^2 - Fx^2 - Fy^2 >= 0``.  Rows in body weights (times metres for moments)."""
         bw = self.body_weight
         fx, fy, fz = wrench[:3]
@@ -636,7 +651,8 @@ class WalkingProblem:
             lat = np.array((0.0, 0.0, -ay, 1.0, 0.0, 0.0)) - dy * fz_b  # D
             half = self.skeleton.foot_width / 2
             A = np.vstack([fz_a, fz_b, lat - half * np.eye(6)[2], -lat - half * np.eye(6)[2]])
-            rows = [Block("foot_load", A[:2] @ wrench / bw, A[:2] @ dwrench / bw, np.zeros(2), np.full(2, np.inf),
+            load_upper = np.array([0.0 if unloaded_rear else np.inf, np.inf])
+            rows = [Block("foot_load", A[:2] @ wrench / bw, A[:2] @ dwrench / bw, np.zeros(2), load_upper,
                           [f"foot_load@{k}:{mode.name}:{c}" for c in mode.support]),
                     Block("foot_cop", A[2:] @ wrench / bw, A[2:] @ dwrench / bw, np.full(2, -np.inf), np.zeros(2),
                           [f"foot_cop@{k}:{mode.name}:{w}" for w in ("left", "right")])]

@@ -96,7 +96,7 @@ def _count_active(problem: WalkingProblem, x, tol: float = 1e-3) -> int:
 def predict_walking(gait: GaitParameters | None = None, settings: WalkingSettings | None = None, *,
                     solver: str = "sqp", x0: np.ndarray | None = None, feasibility_first: bool = True,
                     sqp_settings=None, verbose: bool = True, callback=None, n_samples: int = 101,
-                    restarts: int = 6, starts: int = 1, start_spread: float = 0.01) -> WalkResult:
+                    restarts: int = 6, starts: int = 1, start_spread: float = 0.01, perturb=None) -> WalkResult:
     """Solve the one-step walking problem and return the result in memory.
 
     Parameters
@@ -104,7 +104,12 @@ def predict_walking(gait: GaitParameters | None = None, settings: WalkingSetting
     gait : speed, step length, phase fractions (default: the paper's 1.2 m/s, 0.6 m).
     settings : discretisation, preset, subject, backpack.
     solver : ``"sqp"`` (gaitkit's SQP on ProxSuite), ``"slsqp"`` or ``"trust-constr"`` (SciPy).
-    x0 : a start in the problem's free variables (default: the paper's q = 0 start).
+    x0 : a start in the problem's free variables (default: the paper's q = 0 start).  The
+        physical formulation with more than 6 control points starts with a coarse stage at
+        m = 6 from q = 0 (:func:`coarse_problem`) whose solution starts the fine problem; a
+        given ``x0`` skips it.
+    perturb : optional ``perturb(problem, x) -> x``, applied to the default start of the first
+        stage (the coarse problem's, if any), e.g. to test the basin.
     restarts : how many times gaitkit's SQP is restarted from its best iterate (fresh
         quasi-Newton matrix and trust region) when it stops on the iteration limit or a
         line-search failure.  Measured on normal walking: a run stalled at 200 iterations with
@@ -127,31 +132,36 @@ def predict_walking(gait: GaitParameters | None = None, settings: WalkingSetting
     with deterministic_runtime():
         return _predict(gait, settings, solver=solver, x0=x0, feasibility_first=feasibility_first,
                         sqp_settings=sqp_settings, verbose=verbose, callback=callback, n_samples=n_samples,
-                        restarts=restarts, starts=starts, start_spread=start_spread)
+                        restarts=restarts, starts=starts, start_spread=start_spread, perturb=perturb)
 
 
 def _predict(gait, settings, *, solver, x0, feasibility_first, sqp_settings, verbose, callback, n_samples,
-             restarts, starts, start_spread) -> WalkResult:
+             restarts, starts, start_spread, perturb) -> WalkResult:
     if isinstance(starts, bool) or not isinstance(starts, int) or starts < 1:
         raise ValueError(f"starts must be a positive integer, got {starts!r}")
     if not (isinstance(start_spread, (int, float)) and math.isfinite(start_spread) and start_spread >= 0):
         raise ValueError(f"start_spread must be a non-negative number, got {start_spread!r}")
     t_start = time.perf_counter()
     problem = WalkingProblem(gait, settings)
+    coarse = None
     if x0 is None:
-        x0 = problem.initial_guess()
+        coarse = coarse_problem(problem)
+        x0 = (coarse or problem).initial_guess()
+        if perturb is not None:
+            x0 = np.asarray(perturb(coarse or problem, x0), dtype=float)
     else:
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (problem.n,):
             raise ValueError(f"x0 must have shape ({problem.n},), got {x0.shape}")
     once = dict(solver=solver, feasibility_first=feasibility_first, sqp_settings=sqp_settings, verbose=verbose,
-                callback=callback, n_samples=n_samples, restarts=restarts)
+                callback=callback, n_samples=n_samples, restarts=restarts, coarse=coarse)
+    start_problem = coarse or problem
     if starts == 1:
         return _predict_once(problem, x0, t_start, **once)
     results, stopped = [], None
     for k in range(starts):
         xk = x0 if k == 0 else np.clip(x0 + start_spread * np.random.default_rng(k).standard_normal(x0.size),
-                                       problem.x_lower, problem.x_upper)
+                                       start_problem.x_lower, start_problem.x_upper)
         try:
             if verbose:
                 print(f"==== start {k + 1}/{starts}", flush=True)
@@ -193,31 +203,82 @@ def _best_start(results: list[WalkResult], starts: int, wall: float, stopped: st
     return WalkResult(summary=summary, arrays=best.arrays)
 
 
-def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, solver, feasibility_first,
-                  sqp_settings, verbose, callback, n_samples, restarts) -> WalkResult:
-    """One solve (feasibility phase, effort phase, restarts) from ``x0``."""
+#: control points of the coarse stage of the physical formulation (its knots are the two gait
+#: events, a subset of every finer physical knot vector, so its solution is exactly a spline of
+#: the fine problem)
+COARSE_CONTROL_POINTS = 6
+
+
+def coarse_problem(problem: WalkingProblem) -> WalkingProblem | None:
+    """The coarse stage of a physical problem with more than ``COARSE_CONTROL_POINTS`` control
+    points (None otherwise): the same step and settings at m = 6.
+
+    The fine problem then starts from the coarse solution.  Measured on normal walking, m = 9,
+    one process alone: 56 s from q = 0 (its feasibility phase 32 s of it) against 34 s through
+    the coarse stage (7.8 s + 26.5 s), both passing the audit."""
+    s = problem.settings
+    if not problem.physical or s.control_points <= COARSE_CONTROL_POINTS:
+        return None
+    from dataclasses import replace
+
+    return WalkingProblem(problem.gait_params, replace(s, control_points=COARSE_CONTROL_POINTS))
+
+
+def refine(coarse: WalkingProblem, x: np.ndarray, fine: WalkingProblem) -> np.ndarray:
+    """The coarse solution ``x`` as the fine problem's free variables: the fine knots contain
+    the coarse ones, so the least-squares fit on a dense sample reproduces the splines exactly
+    (to rounding); clipped to the fine bounds."""
+    t = np.linspace(0.0, coarse.gait_params.duration, 8 * fine.settings.control_points + 1)
+    c = coarse.basis.evaluate(coarse.control_points(x), t)[0]
+    P = fine.basis.fit(t, c)
+    return np.clip(fine.reduce_x(P.reshape(-1)), fine.x_lower, fine.x_upper)
+
+
+def _phase_loop(problem, x, plan, *, solver, sqp_settings, callback, verbose, prefix=""):
+    """Run the phases of ``plan`` from ``x``; returns ``(phases, x, interrupted)``."""
     phases = []
     interrupted = False
-    x = x0
     try:
-        plan = (["feasibility"] if feasibility_first else []) + ["optimize"] + ["restart"] * restarts
         for phase in plan:
             if phase == "restart":
                 if solver != "sqp" or phases[-1]["success"] or phases[-1]["status"] not in RESTARTABLE:
                     break
             label = {"feasibility": "feasibility (constant objective)", "optimize": "minimise dynamic effort",
                      "restart": "minimise dynamic effort, restarted from the best iterate"}[phase]
+            if prefix:
+                label = f"{prefix}: {label}"
             log.info("phase %s", label)
             if verbose:
                 print(f"== phase: {label}", flush=True)
             kind = "feasibility" if phase == "feasibility" else "optimize"
-            phases.append(dict(_run(problem, x, solver, kind, sqp_settings, callback, verbose), phase=phase))
+            phases.append(dict(_run(problem, x, solver, kind, sqp_settings, callback, verbose),
+                               phase=f"{prefix} {phase}".strip().replace(" ", "_")))
             x = phases[-1]["x"]
             if phases[-1]["status"] in ("interrupted", "callback"):
                 break  # the user stopped the solve: keep this best iterate, run nothing more
     except KeyboardInterrupt:
         interrupted = True
-        x = phases[-1]["x"] if phases else x0
+        x = phases[-1]["x"] if phases else x
+    return phases, x, interrupted
+
+
+def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, solver, feasibility_first,
+                  sqp_settings, verbose, callback, n_samples, restarts, coarse=None) -> WalkResult:
+    """One solve (feasibility phase, effort phase, restarts) from ``x0``; with ``coarse``, ``x0``
+    is the coarse problem's start and its solution starts the fine effort phase."""
+    loop = dict(solver=solver, sqp_settings=sqp_settings, callback=callback, verbose=verbose)
+    plan = (["feasibility"] if feasibility_first else []) + ["optimize"] + ["restart"] * restarts
+    phases, x, interrupted = [], x0, False
+    if coarse is not None:
+        phases, xc, interrupted = _phase_loop(coarse, x0, plan, prefix="coarse", **loop)
+        x = refine(coarse, xc, problem)
+        plan = ["optimize"] + ["restart"] * restarts
+        stopped = interrupted or (phases and phases[-1]["status"] in ("interrupted", "callback"))
+        if stopped:
+            plan = []
+    more, x, stop = _phase_loop(problem, x, plan, **loop)
+    phases += more
+    interrupted = interrupted or stop
     last = phases[-1] if phases else {"status": "interrupted", "message": "interrupted before the first iterate",
                                       "success": False, "iterations": 0}
     if interrupted:
@@ -226,8 +287,10 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
     if any(p["status"] == "interrupted" for p in phases):
         interrupted = True
     viol = float(problem.violation(x).max())
-    feasible_first = (not feasibility_first) or (phases and phases[0]["phase"] == "feasibility")
-    success = bool(last.get("success")) and not interrupted and last.get("phase") != "feasibility" and feasible_first
+    feasible_first = (not feasibility_first) or (phases and phases[0]["phase"] in ("feasibility",
+                                                                                   "coarse_feasibility"))
+    success = (bool(last.get("success")) and not interrupted and feasible_first
+               and last.get("phase") in ("optimize", "restart"))
     summary = {
         "format_version": FORMAT_VERSION,
         "inputs": {"gait": asdict(problem.gait_params), "settings": asdict(problem.settings),
