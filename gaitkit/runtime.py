@@ -16,7 +16,10 @@ Two things outside gaitkit's code changed its answers between processes:
   the same offset every time) but by default raises that threshold dynamically after frees, so
   large blocks drift back into the heap; :func:`pinned_allocator` fixes the threshold
   (``mallopt(M_MMAP_THRESHOLD, 64 KiB)``), after which the 30 solves agree bit for bit.  It is
-  process-wide and permanent (a no-op elsewhere than on glibc).
+  process-wide and permanent (a no-op elsewhere than on glibc).  It removes the drift of the
+  large blocks, not every alignment dependence (after a long allocation history smaller blocks
+  can still move a result): what is measured to hold is that fresh processes agree
+  (``docs/physical_formulation.md``).
 
 :func:`provenance` records what produced a result: versions, machine, thread settings.
 """

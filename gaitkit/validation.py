@@ -466,8 +466,14 @@ def validate_result(directory, reference=None, *, lowpass_hz: float | None = Non
     if jump > 1e-6:
         notes.append(f"the step violates the symmetry conditions: the coordinates jump by up to {jump:.3g} "
                      "(rad or m) at each heel strike of the stride")
-    notes.append("the predicted GRF are the paper's linear split of one resultant at the ZMP (Eqs. 21-24); "
-                 "accelerations, torques and GRF jump at heel strike (Eq. 33 constrains only c and c')")
+    formulation = summary.get("inputs", {}).get("settings", {}).get("formulation", "paper")
+    if formulation == "physical":
+        notes.append("the predicted GRF are per foot, each foot's centre of pressure on its own contact line in "
+                     "double support; only the pelvis translations' accelerations are symmetric across heel "
+                     "strike, so torques and the GRF's other components may still jump there")
+    else:
+        notes.append("the predicted GRF are the paper's linear split of one resultant at the ZMP (Eqs. 21-24); "
+                     "accelerations, torques and GRF jump at heel strike (Eq. 33 constrains only c and c')")
     if ref.meta.get("caveat"):
         notes.append(f"reference: {ref.meta['caveat']}")
     return ValidationReport(result_directory=str(directory), reference_name=ref.name, reference_path=ref.path,

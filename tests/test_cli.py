@@ -112,3 +112,40 @@ def test_a_truncated_trajectory_is_a_one_line_error(command, result_dir, tmp_pat
     assert code == 2, err
     assert "trajectory.npz is truncated or corrupt" in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1
+
+
+def _fake_solve(passed: bool):
+    """A predict_walking stand-in returning a converged result whose audit passes or fails."""
+    from gaitkit.results import WalkResult
+    from gaitkit.walking.output import sample_trajectory
+    from gaitkit.walking.problem import WalkingProblem
+
+    def fake(gait, settings, **_):
+        p = WalkingProblem(gait, settings)
+        x = p.initial_guess()
+        arrays = dict(sample_trajectory(p, x, 11), x=x)
+        check = {"name": "contact_slip_speed", "value": 0.0 if passed else 1.2, "limit": 0.05, "unit": "m/s",
+                 "passed": passed, "where": ["toe_r", 0.02]}
+        summary = {"success": True, "status": "solved", "message": "fake", "best_iterate": False, "objective": 1.0,
+                   "max_violation": 0.0, "iterations": 1, "wall_time_s": 0.0, "most_violated": [],
+                   "inputs": {"gait": {"speed": 1.2, "step_length": 0.6, "alpha": 0.2, "beta": 0.5,
+                                       "step_width": 0.12}, "subject": {"height": 1.75, "mass": 74.97}},
+                   "audit": {"samples": 201, "passed": passed, "failed": [] if passed else [check["name"]],
+                             "checks": [check]}}
+        return WalkResult(summary, arrays)
+    return fake
+
+
+@pytest.mark.parametrize("passed, strict, code", [(True, True, 0), (False, False, 0), (False, True, 3)])
+def test_walk_reports_failed_audit_checks_and_strict_exits_non_zero(passed, strict, code, monkeypatch, tmp_path,
+                                                                     capsys):
+    import gaitkit.walking.solve as solve_module
+
+    monkeypatch.setattr(solve_module, "predict_walking", _fake_solve(passed))
+    out = tmp_path / "w"
+    argv = ["walk", "--formulation", "paper", "--control-points", "5", "--out", str(out)] + (["--strict"] if strict else [])
+    assert main(argv) == code
+    err = capsys.readouterr().err
+    assert "gaitkit: warning: the paper's formulation" in err  # known before the solve
+    assert ("audit: contact_slip_speed failed" in err) == (not passed)
+    assert (out / "result.json").is_file()  # kept whatever the audit says

@@ -57,6 +57,26 @@ LOADED_BW = 0.01
 PULL_TOLERANCE_BW = 1e-6
 
 
+def audit_risks(problem: WalkingProblem) -> list[str]:
+    """Reasons, known before the solve, why this discretisation is not expected to pass the
+    audit (measured on normal walking; ``docs/physical_formulation.md``): one line each."""
+    s = problem.settings
+    if not problem.physical:
+        return ["the paper's formulation imposes its conditions at its nodes only and splits the double-support "
+                "load at the ZMP: on normal walking its result fails the audit (ZMP 69 mm outside, torques 1.5x "
+                "their limit, feet sliding 0.17 m/s)"]
+    risks = []
+    pieces = problem.pieces_per_phase
+    if min(pieces) < 2:
+        risks.append(f"control_points={s.control_points} gives a contact phase a single spline piece (pieces per "
+                     f"phase {pieces}): a stance foot then lifts or slides beyond the audit's limits between knots, "
+                     "and accelerations are not made symmetric at heel strike; 9 gives every phase two")
+    if s.nodes_per_interval < 3:
+        risks.append(f"nodes_per_interval={s.nodes_per_interval}: balance and torques between the nodes are not "
+                     "expected to hold (3 measured to pass)")
+    return risks
+
+
 def distance_outside(point: np.ndarray, polygon: np.ndarray) -> float:
     """Euclidean distance (m) of a 2-D point outside a convex CCW polygon (0 inside).
 

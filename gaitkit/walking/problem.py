@@ -76,6 +76,10 @@ MU_FRICTION = 0.5
 #: weights (:class:`gaitkit.grf.FootLines`): negligible at the loads of walking (the share
 #: differs from Fz_B / Fz by < 3e-5 at Fz >= 1 BW) and positive at any trial point.
 FZ_SMOOTHING = 0.01
+#: Coordinates whose accelerations are symmetric across heel strike in the physical formulation
+#: (with two spline pieces per contact phase): the pelvis translations, which carry the centre
+#: of mass, so that the vertical and fore-aft ground force do not jump at heel strike
+ACCEL_SYMMETRIC = ("pelvis_tx", "pelvis_ty", "pelvis_tz")
 #: Per formulation, the defaults of the discretisation (see :class:`WalkingSettings`).
 FORMULATIONS = {"physical": {"control_points": 9, "nodes_per_interval": 3},
                 "paper": {"control_points": 6, "nodes_per_interval": 2}}
@@ -291,6 +295,14 @@ class WalkingProblem:
         else:
             self.basis = BSplineBasis(m, T)
         breaks = np.unique(self.basis.knots)
+        events = (0.0, self.gait_params.t_foot_flat, self.gait_params.t_heel_off, T)
+        #: spline pieces in each contact phase (double support, rear foot, forefoot)
+        self.pieces_per_phase = [int(np.sum((breaks[:-1] >= a - 1e-12 * T) & (breaks[:-1] < b - 1e-12 * T)))
+                                 for a, b in zip(events[:-1], events[1:])]
+        #: physical formulation with two or more pieces per contact phase: accelerations are
+        #: symmetric too (one piece per phase cannot meet it: at m = 6 the feasibility phase
+        #: stalled at violation 0.033; that grid is the coarse start of the finer ones)
+        self.accel_symmetry = self.physical and min(self.pieces_per_phase) >= 2
         self.t_nodes = np.concatenate([np.linspace(a, b, s.nodes_per_interval + 1)[:-1]
                                        for a, b in zip(breaks[:-1], breaks[1:])] + [breaks[-1:]])
         n_nodes = self.t_nodes.size
@@ -422,21 +434,31 @@ class WalkingProblem:
     def _static_blocks(self) -> list[Block]:
         m = self.settings.control_points
         S, e = mirror_matrix()
-        E0, E1, _ = self.basis.endpoint_matrices()
+        E0, E1, E2 = self.basis.endpoint_matrices()
         L = self.gait_params.step_length
         blocks = []
         frozen = self.coord_lower == self.coord_upper
         keep = [i for i in range(N_COORD) if not (frozen[i] and frozen[np.flatnonzero(S[i])[0]])]
-        for label, E, offset in (("symmetry_q", E0, L * e), ("symmetry_v", E1, 0 * e)):
+        # physical formulation: accelerations too, c''(T) = S c''(0), so that the stride is C2
+        # across heel strike and the ground wrench does not jump there (the paper constrains
+        # c and c' only and names the jump of torques and GRF at heel strike among its errors);
+        # without it the solver put 2.7 BW of vertical force on the instant of heel strike
+        conditions = [("symmetry_q", E0, L * e), ("symmetry_v", E1, 0 * e)]
+        rows_of = {"symmetry_q": keep, "symmetry_v": keep}
+        if self.accel_symmetry:
+            conditions.append(("symmetry_a", E2, 0 * e))
+            rows_of["symmetry_a"] = [i for i in keep if DOF_NAMES[i] in ACCEL_SYMMETRIC]
+        for label, E, offset in conditions:
+            rows = rows_of[label]
             # c(T) - S c(0) - offset = 0, with c(t) = E[row] @ P
             jac = np.zeros((N_COORD, m, N_COORD))
             for i in range(N_COORD):
                 jac[i, :, i] += E[1]
                 j = np.flatnonzero(S[i])[0]
                 jac[i, :, j] -= S[i, j] * E[0]
-            jac = jac.reshape(N_COORD, -1)[keep]
-            blocks.append(Block(label, np.zeros(len(keep)), jac, offset[keep], offset[keep],
-                                [f"{label}:{DOF_NAMES[i]}" for i in keep]))
+            jac = jac.reshape(N_COORD, -1)[rows]
+            blocks.append(Block(label, np.zeros(len(rows)), jac, offset[rows], offset[rows],
+                                [f"{label}:{DOF_NAMES[i]}" for i in rows]))
         # Eq. (34): right knee at mid-swing
         Bm, _, _ = self.basis.matrices(np.array([self.gait_params.t_mid_swing]))
         k = DOF_NAMES.index("knee_angle_r")
