@@ -9,6 +9,11 @@ Joint limits (27) are bounds on the control points: by the convex-hull property 
 coordinate stays between its smallest and largest control point, so the bounds hold for all t,
 not only at the nodes (slightly conservative).
 
+Two formulations (:class:`WalkingSettings`, ``formulation``): ``physical`` (the default: knots
+at the gait events, stance held at the knots, per-foot ground wrenches, balance and friction on
+moments, pelvis accelerations symmetric; ``docs/physical_formulation.md``) and ``paper``, the
+published one described in the rest of this docstring.
+
 Time-dependent constraints are imposed on a uniform grid of ``n_nodes`` points including t = 0
 and t = T, by default 2 per knot interval (denser than the knots, Section 6):
 
@@ -120,7 +125,8 @@ class WalkingSettings:
         grid over-determines them at m = 6 and the problem becomes infeasible (measured: 13
         nodes left a violation of 0.27 m/s in heel velocity).  Use more control points with
         more nodes.
-    contact_nodes_per_interval : nodes per knot interval at which the contact equalities (29)
+    contact_nodes_per_interval : paper formulation only (the physical one holds the contacts at
+        its knots): nodes per knot interval at which the contact equalities (29)
         are written (a divisor of ``nodes_per_interval``; default: all nodes).  At the other
         nodes a contacting point only may not penetrate (``stance_height`` rows, z >= 0),
         while torques, ZMP, clearance, coupling and avoidance hold at every node.  This is
