@@ -134,7 +134,8 @@ def main(argv=None) -> int:
           f"max violation {out['max_violation']:.1e}  success {out['success']} ({out['status']})  audit "
           f"{'passed' if audit['passed'] else 'failed: ' + ', '.join(audit['failed'])}"
           + (f"  (incl. {t_pre:.1f} s of gaitkit's coarse stage)" if t_pre else ""))
-    print(f"speedup_vs_ipopt: {t_ipopt / t_gaitkit:.2f}")
+    bound = "" if out["success"] else ">="  # IPOPT stopped unconverged: its time is a lower bound
+    print(f"speedup_vs_ipopt: {bound}{t_ipopt / t_gaitkit:.2f}")
     return 0
 
 
