@@ -119,9 +119,8 @@ def _cmd_walk(args: argparse.Namespace) -> int:
 
         sqp_settings = walking_sqp_settings(verbose=not args.quiet, max_iterations=args.max_iterations)
     from .walking.audit import audit_risks
-    from .walking.problem import WalkingProblem
 
-    for risk in audit_risks(WalkingProblem(gait, settings)):
+    for risk in audit_risks(settings, gait):
         print(f"gaitkit: warning: {risk}", file=sys.stderr)
     result = predict_walking(gait, settings, solver=args.solver, sqp_settings=sqp_settings, verbose=not args.quiet,
                              starts=args.starts)

@@ -258,6 +258,15 @@ class FootLines:
             raise ValueError(f"smoothing must be positive, got {smoothing!r}")
         self.smoothing = float(smoothing)
 
+    def load_rows(self) -> np.ndarray:
+        """(3, 6) rows of the linear maps ``W -> (Fz_A, Fz_B, D)`` of :func:`foot_split`: the
+        rear and front vertical loads and the lateral moment about the two lines."""
+        (ax, ay), (bx, by) = self.rear, self.front
+        dx = bx - ax
+        fz_b = np.array((0.0, 0.0, -ax / dx, 0.0, -1.0 / dx, 0.0))
+        lat = np.array((0.0, 0.0, -ay, 1.0, 0.0, 0.0)) - (by - ay) * fz_b
+        return np.stack((np.eye(6)[2] - fz_b, fz_b, lat))
+
 
 def foot_split(wrench: np.ndarray, lines: FootLines, *, jacobian: bool = False):
     """Ground wrench of each foot in double support, each foot pushing from under itself.
@@ -276,7 +285,8 @@ def foot_split(wrench: np.ndarray, lines: FootLines, *, jacobian: bool = False):
 
     The two wrenches add up to ``W`` exactly whatever the state; the feet push
     (``Fz_A, Fz_B >= 0``) exactly when the ZMP lies between the lines, and both COPs are on their
-    soles when ``|D| <= (w / 2) Fz``: :mod:`gaitkit.walking.terms` imposes both.
+    soles when ``|D| <= (w / 2) Fz``: :mod:`gaitkit.walking.problem` imposes both, on the
+    rows of :meth:`FootLines.load_rows`.
 
     Parameters
     ----------
@@ -293,11 +303,10 @@ def foot_split(wrench: np.ndarray, lines: FootLines, *, jacobian: bool = False):
     w = np.asarray(wrench, float)
     ax, ay = lines.rear
     bx, by = lines.front
-    dx, dy = bx - ax, by - ay
     eps = lines.smoothing
     fx, fy, fz, mx, my, mz = w
-    fz_b = (-my - ax * fz) / dx
-    lat = mx - ay * fz - dy * fz_b
+    fz_b = (-my - ax * fz) / (bx - ax)  # = load_rows()[1] @ w
+    lat = mx - ay * fz - (by - ay) * fz_b  # = load_rows()[2] @ w
     root = math.sqrt(fz * fz + eps * eps)
     fz_s = 0.5 * (fz + root)
     rho = fz_b / fz_s
@@ -307,8 +316,7 @@ def foot_split(wrench: np.ndarray, lines: FootLines, *, jacobian: bool = False):
     if not jacobian:
         return grf, parts, None
     # d/dW of fz_b, lat, fz_s, rho (rows over [fx, fy, fz, mx, my, mz])
-    d_fzb = np.array((0.0, 0.0, -ax / dx, 0.0, -1.0 / dx, 0.0))
-    d_lat = np.array((0.0, 0.0, -ay, 1.0, 0.0, 0.0)) - dy * d_fzb
+    _, d_fzb, d_lat = lines.load_rows()
     d_fzs = np.array((0.0, 0.0, 0.5 * (1.0 + fz / root), 0.0, 0.0, 0.0))
     d_rho = (d_fzb - rho * d_fzs) / fz_s
     dwb = np.empty((6, 6))

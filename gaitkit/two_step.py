@@ -292,25 +292,21 @@ def two_step(
     two_points = len(frame_ids) == 2
     if two_points and not zmp_required and foot_lines is None:
         raise ValueError("zmp_required=False needs foot_lines in double support (the linear split uses the ZMP)")
-    if foot_lines is not None or not two_points and not zmp_required:
-        if two_points:
-            grf, parts, dgrf_dw = foot_split(W, foot_lines, jacobian=derivatives)
-            weights = parts["fz"] / W[2] if W[2] > fz_min else np.full(2, np.nan)
-            Dgrf = None if DW is None else np.einsum("fij,jk->fik", dgrf_dw, DW)
-        else:
-            grf, weights = np.stack((W, np.zeros(6))), np.array((1.0, 0.0))
-            Dgrf = None if DW is None else np.stack((DW, np.zeros_like(DW)))
+    if two_points and foot_lines is not None:
+        grf, parts, dgrf_dw = foot_split(W, foot_lines, jacobian=derivatives)
+        weights = parts["fz"] / W[2] if W[2] > fz_min else np.full(2, np.nan)
+        Dgrf = None if DW is None else np.einsum("fij,jk->fik", dgrf_dw, DW)
         Dweights = None if DW is None else np.zeros((2, 3 * nv))
-    else:
+    else:  # the linear split (single support: the whole W on the stance foot, no ZMP used)
         grf, weights, Dgrf, Dweights = split_wrench(
-        W,
-        p_zmp,
-        points[0],
-        points[1] if two_points else None,
-        dwrench=DW,
-        dzmp=Dzmp,
-        dp_a=dpoints[0] if derivatives else None,
-        dp_b=dpoints[1] if derivatives and two_points else None,
+            W,
+            p_zmp,
+            points[0],
+            points[1] if two_points else None,
+            dwrench=DW,
+            dzmp=Dzmp,
+            dp_a=dpoints[0] if derivatives else None,
+            dp_b=dpoints[1] if derivatives and two_points else None,
         )
 
     # Step 2: ground wrenches on the supporting joints.

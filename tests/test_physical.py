@@ -154,15 +154,24 @@ def test_physical_formulation_places_knots_and_nodes_at_the_events():
 
 
 def test_physical_problem_is_defined_where_the_paper_has_no_zmp():
+    from gaitkit.dofs import DOF_NAMES
+
+    def bouncing(problem):
+        """The start with the pelvis height zig-zagging: the body falls faster than gravity
+        at some node (the ground would have to pull)."""
+        P = problem.control_points(problem.initial_guess()).copy()
+        P[1:5, DOF_NAMES.index("pelvis_ty")] += 0.1 * np.array([1.0, -1.0, 1.0, -1.0])
+        return problem.reduce_x(P.reshape(-1))
+
     problem = WalkingProblem(settings=WalkingSettings(control_points=6, nodes_per_interval=2))
-    x = problem.initial_guess().copy()
-    # drop the pelvis fast in the middle of the step: free fall at some node
-    P = problem.control_points(x).copy()
-    P[2:4, 1] -= 0.5
-    x = problem.reduce_x(P.reshape(-1))
-    ev = problem.evaluate(np.clip(x, problem.x_lower, problem.x_upper))
+    x = bouncing(problem)
+    assert np.all((x >= problem.x_lower) & (x <= problem.x_upper))
+    ev = problem.evaluate(x)
+    assert ev.nodes["wrench"][:, 2].min() < 0  # free fall at some node
     assert np.all(np.isfinite(ev.constraints)) and np.all(np.isfinite(ev.constraints_jacobian))
     assert np.isfinite(ev.objective)
+    paper = WalkingProblem(settings=WalkingSettings(formulation="paper"))
+    assert np.isnan(paper.evaluate(bouncing(paper)).objective)  # the ZMP-based one is undefined there
 
 
 # --------------------------------------------------------------------------- one answer per input
@@ -208,12 +217,18 @@ def test_two_processes_with_other_hash_seeds_and_thread_counts_give_identical_re
 def test_settings_that_cannot_pass_the_audit_are_named_before_the_solve():
     from gaitkit.walking.audit import audit_risks
 
-    assert audit_risks(WalkingProblem(settings=WalkingSettings())) == []
-    coarse = audit_risks(WalkingProblem(settings=WalkingSettings(control_points=6)))
+    gait = GaitParameters()
+    assert audit_risks(WalkingSettings(), gait) == []
+    coarse = audit_risks(WalkingSettings(control_points=6), gait)
     assert len(coarse) == 1 and "single spline piece" in coarse[0]
-    sparse = audit_risks(WalkingProblem(settings=WalkingSettings(nodes_per_interval=2)))
+    sparse = audit_risks(WalkingSettings(nodes_per_interval=2), gait)
     assert len(sparse) == 1 and "nodes_per_interval=2" in sparse[0]
-    assert "paper's formulation" in audit_risks(WalkingProblem(settings=WalkingSettings(formulation="paper")))[0]
+    assert "paper's formulation" in audit_risks(WalkingSettings(formulation="paper"), gait)[0]
+    # the pieces it counts are the problem's own
+    for settings in (WalkingSettings(), WalkingSettings(control_points=8), WalkingSettings(formulation="paper")):
+        from gaitkit.walking.problem import pieces_per_phase
+
+        assert pieces_per_phase(settings, gait) == WalkingProblem(gait, settings).pieces_per_phase
 
 
 def test_pelvis_accelerations_are_symmetric_across_heel_strike_rows():

@@ -36,7 +36,8 @@ from ..dofs import BODY_DOF_NAMES
 from ..gait import FOOT_POINTS, _convex_hull
 from ..two_step import two_step
 from ..zmp import NoZMPError
-from .problem import MU_FRICTION, WalkingProblem
+from ..gait import GaitParameters
+from .problem import MU_FRICTION, WalkingProblem, WalkingSettings, pieces_per_phase
 
 #: The audit's limits (issue "Physically valid and reproducible"); friction from MU_FRICTION.
 LIMITS = {
@@ -57,16 +58,16 @@ LOADED_BW = 0.01
 PULL_TOLERANCE_BW = 1e-6
 
 
-def audit_risks(problem: WalkingProblem) -> list[str]:
+def audit_risks(settings: WalkingSettings, gait: GaitParameters) -> list[str]:
     """Reasons, known before the solve, why this discretisation is not expected to pass the
     audit (measured on normal walking; ``docs/physical_formulation.md``): one line each."""
-    s = problem.settings
-    if not problem.physical:
+    s = settings
+    if s.formulation != "physical":
         return ["the paper's formulation imposes its conditions at its nodes only and splits the double-support "
                 "load at the ZMP: on normal walking its result fails the audit (ZMP 69 mm outside, torques 1.5x "
                 "their limit, feet sliding 0.17 m/s)"]
     risks = []
-    pieces = problem.pieces_per_phase
+    pieces = pieces_per_phase(s, gait)
     if min(pieces) < 2:
         risks.append(f"control_points={s.control_points} gives a contact phase a single spline piece (pieces per "
                      f"phase {pieces}): a stance foot then lifts or slides beyond the audit's limits between knots, "

@@ -210,6 +210,21 @@ def event_knots(m: int, gait: GaitParameters) -> np.ndarray:
     return np.array(knots[1:])
 
 
+def pieces_per_phase(settings: WalkingSettings, gait: GaitParameters) -> list[int]:
+    """Spline pieces in each contact phase (double support, rear foot, forefoot): the physical
+    formulation's knot intervals per phase (:func:`event_knots`); the paper's uniform knots
+    count the intervals that start inside each phase."""
+    T = gait.duration
+    m = settings.control_points
+    if settings.formulation == "physical":
+        inner = event_knots(m, gait)
+    else:
+        inner = np.linspace(0.0, T, m - 2)[1:-1]
+    starts = np.concatenate([[0.0], inner])
+    events = (0.0, gait.t_foot_flat, gait.t_heel_off, T)
+    return [int(np.sum((starts >= a - 1e-12 * T) & (starts < b - 1e-12 * T))) for a, b in zip(events[:-1], events[1:])]
+
+
 def point_velocity_derivatives(model, data, fid, p, J_lwa):
     """World velocity (3,) of a frame origin and its derivatives with respect to q and v.
 
@@ -301,10 +316,8 @@ class WalkingProblem:
         else:
             self.basis = BSplineBasis(m, T)
         breaks = np.unique(self.basis.knots)
-        events = (0.0, self.gait_params.t_foot_flat, self.gait_params.t_heel_off, T)
         #: spline pieces in each contact phase (double support, rear foot, forefoot)
-        self.pieces_per_phase = [int(np.sum((breaks[:-1] >= a - 1e-12 * T) & (breaks[:-1] < b - 1e-12 * T)))
-                                 for a, b in zip(events[:-1], events[1:])]
+        self.pieces_per_phase = pieces_per_phase(s, self.gait_params)
         #: physical formulation with two or more pieces per contact phase: accelerations are
         #: symmetric too (one piece per phase cannot meet it: at m = 6 the feasibility phase
         #: stalled at violation 0.033; that grid is the coarse start of the finer ones)
@@ -323,12 +336,6 @@ class WalkingProblem:
         #: (one equality; the single-support polygon then holds by itself) -- the same torques
         #: as single support, since the front foot carries the whole wrench
         self.unloading = np.zeros(len(self.t_nodes), bool)
-        if self.physical:
-            for k in range(1, len(self.t_nodes) - 1):
-                before = self.gait.mode_at(self.t_nodes[k] - 1e-9 * T)
-                if len(before.support) == 2 and len(self.modes[k].support) == 1:
-                    self.balance_modes[k] = before
-                    self.unloading[k] = True
         #: contact points held (height and velocity zero) at each node: the mode's, and in the
         #: physical formulation also those whose contact ends at that node (lift-off)
         self.node_contacts = []
@@ -337,13 +344,17 @@ class WalkingProblem:
             if self.physical and k > 0:
                 before = self.gait.mode_at(t - 1e-9 * T)
                 held += [c for c in before.contacts if c not in held]
+                if k < len(self.t_nodes) - 1 and len(before.support) == 2 and len(self.modes[k].support) == 1:
+                    self.balance_modes[k] = before
+                    self.unloading[k] = True
             self.node_contacts.append(tuple(held))
         self.foot_lines = {}
         if self.physical:
             for mode in {md.name: md for md in self.modes}.values():
                 if len(mode.support) == 2:
                     rear, front = (self.gait.contact_target(c, mode) for c in mode.support)
-                    self.foot_lines[mode.name] = FootLines(rear, front, FZ_SMOOTHING * pin.computeTotalMass(model) * 9.81)
+                    self.foot_lines[mode.name] = FootLines(rear, front, FZ_SMOOTHING * self.body_weight)
+        self._balance_matrices = [self._balance_rows(k) for k in range(n_nodes)] if self.physical else None
         #: nodes where the contact equalities (29) are written; elsewhere contacting points only
         #: may not penetrate (z >= 0).  Physical formulation: the knots, with the point held in
         #: place (position at its target and velocity zero): a cubic piece between two such
@@ -535,7 +546,7 @@ class WalkingProblem:
             res_rows.append(sw * tau_b / tmax)
             res_jac.append((sw / tmax)[:, None] * jt)
             if self.physical:
-                blocks += self._balance_blocks(k, mode, r.wrench, wj, unloaded_rear=bool(self.unloading[k]))
+                blocks += self._balance_blocks(k, r.wrench, wj)
             else:
                 # ZMP in the support polygon (30)
                 G, h = polygon_halfplanes(gp.support_polygon(mode))
@@ -652,38 +663,39 @@ class WalkingProblem:
         self._cache = ev
         return ev
 
-    def _balance_blocks(self, k: int, mode, wrench: np.ndarray, dwrench: np.ndarray, *,
-                        unloaded_rear: bool = False) -> list[Block]:
-        """Balance and friction rows of the physical formulation at node k, on the ground
-        wrench ``W`` (6,) and its Jacobian (6, m*55): all linear or quadratic in ``W``.
+    def _balance_rows(self, k: int) -> list[tuple]:
+        """The balance rows of the physical formulation at node k as linear maps on the ground
+        wrench ``W`` (6,): ``(name, A, lower, upper, labels)`` with the rows ``A @ W / BW`` in body
+        weights (times metres for moments) -- constant, built once per problem.
 
         Single support: the COP (= ZMP) inside the stance foot's polygon, ``G N - h Fz <= 0``
         with ``N = (-M_y, M_x) = Fz * zmp`` (Eq. 30 multiplied by Fz > 0).  Double support
-        (:func:`gaitkit.grf.foot_split`): both feet push, ``Fz_A, Fz_B >= 0`` (``Fz_A = 0`` with
-        ``unloaded_rear``, at foot flat), and both COPs lie across their soles, ``|D| <= (w / 2) Fz``.  Every node: friction cone
-        ``MU^2 Fz^2 - Fx^2 - Fy^2 >= 0``.  Rows in body weights (times metres for moments)."""
-        bw = self.body_weight
-        fx, fy, fz = wrench[:3]
+        (:func:`gaitkit.grf.foot_split`): both feet push, ``Fz_A, Fz_B >= 0`` (``Fz_A = 0`` at
+        the foot-flat node, :attr:`unloading`), and both COPs lie across their soles,
+        ``|D| <= (w / 2) Fz``."""
+        mode = self.balance_modes[k]
         if len(mode.support) == 1:
             G, h = polygon_halfplanes(self.gait.support_polygon(mode))
             A = np.zeros((len(h), 6))
             A[:, 4], A[:, 3], A[:, 2] = -G[:, 0], G[:, 1], -h
-            rows = [Block("balance", A @ wrench / bw, A @ dwrench / bw, np.full(len(h), -np.inf), np.zeros(len(h)),
-                          [f"balance@{k}:{mode.name}:edge{i}" for i in range(len(h))])]
-        else:
-            lines = self.foot_lines[mode.name]
-            (ax, ay), (bx, by) = lines.rear, lines.front
-            dx, dy = bx - ax, by - ay
-            fz_b = np.array((0.0, 0.0, -ax / dx, 0.0, -1.0 / dx, 0.0))   # Fz_B as a row on W
-            fz_a = np.eye(6)[2] - fz_b
-            lat = np.array((0.0, 0.0, -ay, 1.0, 0.0, 0.0)) - dy * fz_b  # D
-            half = self.skeleton.foot_width / 2
-            A = np.vstack([fz_a, fz_b, lat - half * np.eye(6)[2], -lat - half * np.eye(6)[2]])
-            load_upper = np.array([0.0 if unloaded_rear else np.inf, np.inf])
-            rows = [Block("foot_load", A[:2] @ wrench / bw, A[:2] @ dwrench / bw, np.zeros(2), load_upper,
-                          [f"foot_load@{k}:{mode.name}:{c}" for c in mode.support]),
-                    Block("foot_cop", A[2:] @ wrench / bw, A[2:] @ dwrench / bw, np.full(2, -np.inf), np.zeros(2),
-                          [f"foot_cop@{k}:{mode.name}:{w}" for w in ("left", "right")])]
+            return [("balance", A, np.full(len(h), -np.inf), np.zeros(len(h)),
+                     [f"balance@{k}:{mode.name}:edge{i}" for i in range(len(h))])]
+        fz_a, fz_b, lat = self.foot_lines[mode.name].load_rows()
+        half = self.skeleton.foot_width / 2 * np.eye(6)[2]
+        load_upper = np.array([0.0 if self.unloading[k] else np.inf, np.inf])
+        return [("foot_load", np.stack((fz_a, fz_b)), np.zeros(2), load_upper,
+                 [f"foot_load@{k}:{mode.name}:{c}" for c in mode.support]),
+                ("foot_cop", np.stack((lat - half, -lat - half)), np.full(2, -np.inf), np.zeros(2),
+                 [f"foot_cop@{k}:{mode.name}:{w}" for w in ("left", "right")])]
+
+    def _balance_blocks(self, k: int, wrench: np.ndarray, dwrench: np.ndarray) -> list[Block]:
+        """Balance rows (:meth:`_balance_rows`) and the friction cone
+        ``MU^2 Fz^2 - Fx^2 - Fy^2 >= 0`` (body weights squared) at node k, on the ground wrench
+        ``W`` (6,) and its Jacobian (6, m*55)."""
+        bw = self.body_weight
+        rows = [Block(name, A @ wrench / bw, A @ dwrench / bw, lo, up, labels)
+                for name, A, lo, up, labels in self._balance_matrices[k]]
+        fx, fy, fz = wrench[:3]
         mu2 = MU_FRICTION ** 2
         cone = (mu2 * fz * fz - fx * fx - fy * fy) / bw ** 2
         dcone = (2 * mu2 * fz * dwrench[2] - 2 * fx * dwrench[0] - 2 * fy * dwrench[1]) / bw ** 2
