@@ -64,8 +64,8 @@ def audit_risks(settings: WalkingSettings, gait: GaitParameters) -> list[str]:
     s = settings
     if s.formulation != "physical":
         return ["the paper's formulation imposes its conditions at its nodes only and splits the double-support "
-                "load at the ZMP: on normal walking its result fails the audit (ZMP 69 mm outside, torques 1.5x "
-                "their limit, feet sliding 0.17 m/s)"]
+                "load at the ZMP: on normal walking its result fails the audit (ZMP 24 mm outside the support, "
+                "feet sliding 0.18 m/s, a foot's centre of pressure 0.35 m off its sole)"]
     risks = []
     pieces = pieces_per_phase(s, gait)
     if min(pieces) < 2:
