@@ -262,7 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--control-points", type=int, default=None,
                    help="B-spline control points per DOF (default 9 physical, 6 paper)")
     w.add_argument("--nodes-per-interval", type=int, default=None,
-                   help="constraint nodes per knot interval (default %(default)s)")
+                   help="constraint nodes per knot interval (default 4 physical, 2 paper)")
     w.add_argument("--contact-nodes-per-interval", type=int, default=None,
                    help="nodes per knot interval with the contact equalities, a divisor of "
                         "--nodes-per-interval (default: all; 4 and 2 give the paper's size)")

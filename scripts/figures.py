@@ -4,15 +4,19 @@ Every figure the README quotes comes from one of these commands; this script run
 another (each in its own process, as a user would), keeps the lines that carry the figures, and
 writes them with the date, the code's commit, the machine and the library versions::
 
-    python scripts/figures.py [--out docs/figures.md] [--skip NAME ...] [--work DIR]
+    python scripts/figures.py [--out docs/figures.md] [--skip NAME ...] [--only NAME ...] [--work DIR]
+
+``--only`` reruns the named benches and replaces their sections in the existing file, whose
+header then says which sections were rerun, when and on which commit (the other sections keep
+their figures: use it only after a change that cannot move them).
 
 Benches (names for ``--skip``): ``walk`` (``gaitkit walk`` and ``gaitkit validate`` on it),
 ``walk_paper`` (``gaitkit walk --formulation paper``),
 ``bench_walk`` (five solves of the default), ``backpack`` (0, 20, 40, 80 lb by continuation),
-``robustness`` (ten perturbed starts), ``opensim`` (OpenSim's kinematics and inverse dynamics
+``speeds`` (0.8 to 1.6 m/s at the measured step lengths), ``robustness`` (ten perturbed starts), ``opensim`` (OpenSim's kinematics and inverse dynamics
 against gaitkit's), ``dynamics`` (cost per time node), ``sweep`` (cases per minute on Dask),
 ``determinism`` (the same solve in processes with other heap layouts, per ProxSuite build).
-The whole run takes about a quarter of an hour on a 2-core machine; run it on an otherwise
+The whole run takes about half an hour on a 2-core machine; run it on an otherwise
 idle machine, since the times are wall-clock times.  A bench that fails is reported as failed
 in the file, with its last lines, and the others still run.
 """
@@ -50,6 +54,8 @@ def _benches(work: Path) -> list[tuple[str, str, list[str], tuple[str, ...]]]:
          [PY, str(ROOT / "scripts" / "bench_walk.py"), "--skip-slsqp"], ()),
         ("backpack", "Backpack: `python examples/backpack_study.py` (continuation 0, 20, 40, 80 lb)",
          [PY, str(ROOT / "examples" / "backpack_study.py"), "--out", str(work / "backpack"), "--force"], ()),
+        ("speeds", "Other speeds: `python scripts/bench_speeds.py` (0.8-1.6 m/s, step length from the measured relation)",
+         [PY, str(ROOT / "scripts" / "bench_speeds.py")], ()),
         ("robustness", "Basin: `python scripts/bench_robustness.py` (ten starts)",
          [PY, str(ROOT / "scripts" / "bench_robustness.py")], ()),
         ("opensim", "OpenSim: `python scripts/bench_opensim.py` on the default result",
@@ -64,6 +70,34 @@ def _benches(work: Path) -> list[tuple[str, str, list[str], tuple[str, ...]]]:
     ]
 
 
+def _sections(lines: list[str]) -> tuple[list[str], dict[str, list[str]]]:
+    """The header (lines before the first ``## ``) and the sections by title, in order."""
+    head, sections, title = [], {}, None
+    for ln in lines:
+        if ln.startswith("## "):
+            title = ln
+            sections[title] = []
+        if title is None:
+            head.append(ln)
+        else:
+            sections[title].append(ln)
+    return head, sections
+
+
+def _replace_sections(previous: str, new: list[str], stamp: str) -> list[str]:
+    """``previous`` (a figures file) with the sections of ``new`` in place of those of the same
+    title (a new title is appended), and a header line naming the rerun sections."""
+    head, old = _sections(previous.rstrip("\n").split("\n"))
+    _, fresh = _sections(new)
+    names = ", ".join(f"'{t[3:]}'" for t in fresh)
+    while head and not head[-1]:
+        head.pop()
+    head += [f"- rerun on {stamp}: {names}", ""]
+    merged = dict(old)
+    merged.update(fresh)
+    return head + [ln for body in merged.values() for ln in body]
+
+
 def _keep(lines: list[str], prefixes: tuple[str, ...], limit: int = 80) -> list[str]:
     kept = [ln for ln in lines if not prefixes or ln.startswith(prefixes)]
     return kept[-limit:]
@@ -74,10 +108,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "docs" / "figures.md"), help="markdown file to write")
     ap.add_argument("--skip", nargs="*", default=[], help="benches not to run (see the module doc)")
     ap.add_argument("--timeout", type=float, default=3600.0, help="seconds a bench may take (default 3600)")
+    ap.add_argument("--only", nargs="*", default=None,
+                    help="rerun these benches only and replace their sections in the existing --out file")
     ap.add_argument("--work", default=None, help="directory for the results the benches write (default: a temp dir)")
     args = ap.parse_args(argv)
     names = {b[0] for b in _benches(Path("."))}
-    unknown = sorted(set(args.skip) - names)
+    unknown = sorted((set(args.skip) | set(args.only or ())) - names)
     if unknown:
         ap.error(f"unknown bench {unknown[0]!r}; the benches are {', '.join(sorted(names))}")
     from gaitkit.runtime import provenance
@@ -96,6 +132,14 @@ def main(argv=None) -> int:
            f"- machine: {prov['machine']['cpu']}, {prov['machine']['cores']} cores",
            f"- Python {prov['python']}; " + ", ".join(f"{k} {v}" for k, v in prov["versions"].items()),
            ""]
+    previous = None
+    if args.only is not None:
+        if not args.only:
+            ap.error("--only needs at least one bench name")
+        if not Path(args.out).is_file():
+            ap.error(f"--only replaces sections of an existing file; {args.out} does not exist")
+        previous = Path(args.out).read_text()
+        args.skip = sorted(names - set(args.only))
     skip = set(args.skip) | ({"validate", "opensim"} if "walk" in args.skip else set())
     for name, title, cmd, prefixes in _benches(work):
         if name in skip:
@@ -113,6 +157,10 @@ def main(argv=None) -> int:
         out += [f"## {title}", "", f"{wall:.0f} s of wall time{status}.", "", "```",
                 *_keep(lines, () if proc.returncode else prefixes), "```", ""]
         print(f"[figures] {name}: {wall:.0f} s{status}", flush=True)
+    if previous is not None:
+        stamp = (f"{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, commit "
+                 f"{prov.get('git_commit') or 'unknown'}, {prov['machine']['cpu']}")
+        out = _replace_sections(previous, out, stamp)
     Path(args.out).write_text("\n".join(out) + "\n")
     print(f"wrote {args.out}")
     return 0

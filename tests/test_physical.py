@@ -278,6 +278,13 @@ def test_settings_that_cannot_pass_the_audit_are_named_before_the_solve():
     assert len(coarse) == 1 and "single spline piece" in coarse[0]
     sparse = audit_risks(WalkingSettings(nodes_per_interval=2), gait)
     assert len(sparse) == 1 and "nodes_per_interval=2" in sparse[0]
+    # three nodes per interval passed the audit up to 1.4 m/s, not at 1.6 (bench_speeds); the
+    # default four at every speed measured
+    assert audit_risks(WalkingSettings(nodes_per_interval=3), gait) == []
+    fast = GaitParameters(speed=1.6, step_length=0.801)
+    assert audit_risks(WalkingSettings(), fast) == []
+    risky = audit_risks(WalkingSettings(nodes_per_interval=3), fast)
+    assert len(risky) == 1 and "nodes_per_interval=3" in risky[0] and "1.6 m/s" in risky[0]
     assert "paper's formulation" in audit_risks(WalkingSettings(formulation="paper"), gait)[0]
     # the pieces it counts are the problem's own
     for settings in (WalkingSettings(), WalkingSettings(control_points=8), WalkingSettings(formulation="paper")):

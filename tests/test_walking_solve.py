@@ -98,7 +98,9 @@ def check_step(result, problem, *, upright=True):
     assert len(wrench) == len(problem.modes) and np.all(wrench[:, 2] > 0)
     for k, w in enumerate(wrench):
         zmp = np.array([-w[4] / w[2], w[3] / w[2]])
-        G, h = polygon_halfplanes(problem.gait.support_polygon(problem.modes[k]))
+        # the support that carries the wrench (the physical formulation: at t = T still the
+        # single support that ends there; the paper's: the node's contact mode)
+        G, h = polygon_halfplanes(problem.gait.support_polygon(problem.balance_modes[k]))
         assert np.all(G @ zmp <= h + TOL), f"node {k}: ZMP {zmp} outside"
     # vertical impulse = m g T (the COM's vertical velocity repeats by symmetry).  Measured to
     # 3.5e-5 relative; the trapezoid rule's share of the heel-strike jump is 1.5e-3 at most.  The
@@ -274,3 +276,29 @@ def test_default_physical_solve_converges_with_feet_pushing_from_under_themselve
     audit = res.summary["audit"]
     assert audit["passed"] and not audit["failed"], audit["failed"]
     assert all(c["passed"] for c in audit["checks"]) and len(audit["checks"]) == 8
+
+
+def test_a_fast_walk_at_its_measured_step_length_solves_at_a_reduced_size():
+    """1.6 m/s at the step length of the measured speed-step-length relation (0.801 m, a step
+    of 0.5 s) on the physical formulation at its coarse size (m = 6; the full size is
+    ``scripts/bench_speeds.py``): converged, the paper's conditions and the dynamics hold, the
+    pelvis advances one step length per step (mean speed V), and nothing pulls on the ground.
+    m = 6 gives a contact phase a single spline piece, which the full audit does not accept:
+    audit_risks says so before the solve."""
+    from gaitkit.sweep.analysis import measured_step_length
+    from gaitkit.walking.audit import audit_risks
+
+    gait = GaitParameters(speed=1.6, step_length=round(float(measured_step_length(1.6)), 3))
+    assert gait.step_length == pytest.approx(0.801) and gait.duration == pytest.approx(0.5, abs=2e-3)
+    settings = WalkingSettings(control_points=6)
+    assert any("control_points=6" in r for r in audit_risks(settings, gait))
+    res = predict_walking(gait, settings, verbose=False)
+    assert res.success and res.summary["status"] == "converged", res.summary["message"]
+    problem = WalkingProblem(gait, settings)
+    check_step(res, problem, upright=False)
+    c = res["coordinates"]
+    tx = DOF_NAMES.index("pelvis_tx")
+    assert c[-1, tx] - c[0, tx] == pytest.approx(gait.step_length, abs=2 * TOL)
+    weight = problem.body_weight
+    assert res["grf_left"][:, 2].min() >= -TOL * weight and res["grf_right"][:, 2].min() >= -TOL * weight
+    assert res.summary["inputs"]["gait"]["speed"] == 1.6

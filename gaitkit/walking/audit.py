@@ -54,8 +54,11 @@ UNITS = {"zmp_outside_support": "m", "torque_ratio": "", "contact_height": "m", 
          "contact_slip_total": "m", "cop_outside_sole": "m", "foot_pulling": "BW", "friction_required": ""}
 #: a foot is taken as loaded (COP and friction defined) above this vertical force (body weights)
 LOADED_BW = 0.01
-#: tolerance of the ``foot_pulling`` check, body weights (rounding of the split)
-PULL_TOLERANCE_BW = 1e-6
+#: tolerance of the ``foot_pulling`` check, body weights: numerically zero (0.08 N for 80 kg), far
+#: inside the solver's feasibility tolerance on the load rows (1e-3 BW).  A foot whose load bound
+#: is active ends within rounding of zero on either side: measured -2.1e-6 BW at the heel-strike
+#: node with the 80 lb pack; the former 1e-6 failed that step's audit on rounding alone
+PULL_TOLERANCE_BW = 1e-4
 
 
 def audit_risks(settings: WalkingSettings, gait: GaitParameters) -> list[str]:
@@ -72,9 +75,10 @@ def audit_risks(settings: WalkingSettings, gait: GaitParameters) -> list[str]:
         risks.append(f"control_points={s.control_points} gives a contact phase a single spline piece (pieces per "
                      f"phase {pieces}): a stance foot then lifts or slides beyond the audit's limits between knots, "
                      "and accelerations are not made symmetric at heel strike; 9 gives every phase two")
-    if s.nodes_per_interval < 3:
+    if s.nodes_per_interval < 3 or (s.nodes_per_interval == 3 and gait.speed > 1.4):
         risks.append(f"nodes_per_interval={s.nodes_per_interval}: balance and torques between the nodes are not "
-                     "expected to hold (3 measured to pass)")
+                     f"expected to hold at {gait.speed:g} m/s (3 measured to pass from 0.8 to 1.4 m/s, not at 1.6; "
+                     "4 from 0.8 to 1.6)")
     return risks
 
 

@@ -85,8 +85,12 @@ FZ_SMOOTHING = 0.01
 #: (with two spline pieces per contact phase): the pelvis translations, which carry the centre
 #: of mass, so that the vertical and fore-aft ground force do not jump at heel strike
 ACCEL_SYMMETRIC = ("pelvis_tx", "pelvis_ty", "pelvis_tz")
-#: Per formulation, the defaults of the discretisation (see :class:`WalkingSettings`).
-FORMULATIONS = {"physical": {"control_points": 9, "nodes_per_interval": 3},
+#: Per formulation, the defaults of the discretisation (see :class:`WalkingSettings`).  Physical:
+#: four nodes per knot interval (25 nodes).  Three (19 nodes) passed the audit from 0.8 to
+#: 1.4 m/s but not at 1.6 m/s, 0.801 m (ZMP and COP 6.5 mm outside between the nodes, and its
+#: coarse stage stalled in feasibility); four pass all five speeds of ``scripts/bench_speeds.py``
+#: (``docs/physical_formulation.md``, "Other speeds").
+FORMULATIONS = {"physical": {"control_points": 9, "nodes_per_interval": 4},
                 "paper": {"control_points": 6, "nodes_per_interval": 2}}
 
 
@@ -119,7 +123,7 @@ class WalkingSettings:
     control_points : m, control points per coordinate (default 9 physical: two knot intervals per
         contact phase; 6 paper, as published).
     nodes_per_interval : constraint/quadrature nodes per knot interval (grid denser than knots;
-        default 3 physical, 2 paper).  For the paper's formulation the default 2 (knots and mid-points: 7 nodes for m = 6) keeps the stance-foot contact
+        default 4 physical, 2 paper).  For the paper's formulation the default 2 (knots and mid-points: 7 nodes for m = 6) keeps the stance-foot contact
         equalities (about 7 per node) fewer than the spline parameters that move that foot
         (pelvis and leg: 13 coordinates x m control points, less the symmetry rows); a denser
         grid over-determines them at m = 6 and the problem becomes infeasible (measured: 13

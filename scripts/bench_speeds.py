@@ -1,0 +1,77 @@
+"""Walking at other speeds: each speed at the step length of the measured speed-step-length relation.
+
+For every speed (default 0.8, 1.0, 1.2, 1.4, 1.6 m/s) the step length is
+``gaitkit.sweep.analysis.measured_step_length`` (L proportional to V^0.5 after apa1984 and the
+constant walk ratio of sekiya1998, anchored at the shipped Rajagopal 2016 walk: 0.709 m at
+1.253 m/s; full citations in ``gaitkit.sweep.analysis.SOURCES``).  Each case is one cold
+``predict_walking`` solve from the paper's q = 0 start with the default settings (or those
+given), and the bench prints per speed: step length and duration, problem size, status,
+iterations, wall time, objective, the physics audit's verdict (failed checks named), peak
+vertical GRF, the swing knee's peak flexion and the pelvis ranges over the stride.
+
+    python scripts/bench_speeds.py [--speeds 0.8,1.0,1.2,1.4,1.6] [--nodes-per-interval K]
+        [--control-points M]
+
+Exit status 1 when a case does not converge or fails its audit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from gaitkit.runtime import provenance
+from gaitkit.sweep.analysis import MEASURED_RELATION, measured_step_length
+from gaitkit.sweep.summary import gait_measures
+from gaitkit.walking.gait import GaitParameters
+from gaitkit.walking.problem import WalkingProblem, WalkingSettings
+from gaitkit.walking.solve import predict_walking
+
+
+def _speeds(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speeds must be comma-separated numbers in m/s, got {text!r}") from None
+    if not values or any(not 0 < v <= 3.0 for v in values):
+        raise argparse.ArgumentTypeError(f"--speeds must be walking speeds in (0, 3] m/s, got {text!r}")
+    return values
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--speeds", type=_speeds, default=[0.8, 1.0, 1.2, 1.4, 1.6], help="m/s, comma-separated")
+    ap.add_argument("--control-points", type=int, default=None)
+    ap.add_argument("--nodes-per-interval", type=int, default=None)
+    args = ap.parse_args(argv)
+    settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval)
+    print(f"step length from {MEASURED_RELATION['label']}; settings: control_points {settings.control_points}, "
+          f"nodes_per_interval {settings.nodes_per_interval}", flush=True)
+    failed = 0
+    for speed in args.speeds:
+        gait = GaitParameters(speed=speed, step_length=round(float(measured_step_length(speed)), 3))
+        size = WalkingProblem(gait, settings).counts()
+        t0 = time.perf_counter()
+        res = predict_walking(gait, settings, verbose=False)
+        wall = time.perf_counter() - t0
+        s = res.summary
+        audit = s["audit"]
+        ok = s["success"] and audit["passed"]
+        failed += not ok
+        g = gait_measures(res.arrays, s)
+        verdict = "audit passed" if audit["passed"] else "audit FAILED: " + ", ".join(audit["failed"])
+        print(f"speed {speed:.2f} m/s  L {gait.step_length:.3f} m  T {gait.duration:.3f} s  "
+              f"({size['variables_free']} variables, {size['constraints']} constraints, {size['nodes']} nodes): "
+              f"{'converged' if s['success'] else 'NOT CONVERGED (' + s['status'] + ')'}, {s['iterations']} iterations, "
+              f"{wall:.1f} s, objective {s['objective']:.4f}, {verdict}; peak vGRF {g['peak_vgrf_bw']:.2f} BW, "
+              f"knee swing peak {g['knee_swing_peak_deg']:.1f} deg, pelvis tilt/list/rotation ranges "
+              f"{g['pelvis_tilt_range_deg']:.1f}/{g['pelvis_list_range_deg']:.1f}/{g['pelvis_rotation_range_deg']:.1f} deg",
+              flush=True)
+    print(f"passed: {len(args.speeds) - failed}/{len(args.speeds)} (converged and audit passed)")
+    p = provenance()
+    print(f"machine: {p['machine']['cpu']}, {p['machine']['cores']} cores; python {p['python']}; {p['versions']}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
