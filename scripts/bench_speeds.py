@@ -9,7 +9,7 @@ given), and the bench prints per speed: step length and duration, problem size, 
 iterations, wall time, objective, the physics audit's verdict (failed checks named), peak
 vertical GRF, the swing knee's peak flexion and the pelvis ranges over the stride.
 
-    python scripts/bench_speeds.py [--speeds 0.8,1.0,1.2,1.4,1.6] [--nodes-per-interval K]
+    python scripts/bench_speeds.py [--speeds 0.8:1.6:0.2] [--nodes-per-interval K]
         [--control-points M]
 
 Exit status 1 when a case does not converge or fails its audit.
@@ -22,45 +22,48 @@ import time
 
 from gaitkit.runtime import provenance
 from gaitkit.sweep.analysis import MEASURED_RELATION, measured_step_length
+from gaitkit.sweep.grid import SweepInputError, parse_axis
 from gaitkit.sweep.summary import gait_measures
 from gaitkit.walking.gait import GaitParameters
-from gaitkit.walking.problem import WalkingProblem, WalkingSettings
+from gaitkit.walking.problem import WalkingSettings
 from gaitkit.walking.solve import predict_walking
 
 
-def _speeds(text: str) -> list[float]:
+def _speeds(text: str) -> tuple[float, ...]:
+    """The speeds of ``--speeds``, parsed as a sweep's speed axis (``0.8,1.2`` or ``0.8:1.6:0.2``)."""
     try:
-        values = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--speeds must be comma-separated numbers in m/s, got {text!r}") from None
-    if not values or any(not 0 < v <= 3.0 for v in values):
-        raise argparse.ArgumentTypeError(f"--speeds must be walking speeds in (0, 3] m/s, got {text!r}")
-    return values
+        return parse_axis("speed", text)
+    except SweepInputError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--speeds", type=_speeds, default=[0.8, 1.0, 1.2, 1.4, 1.6], help="m/s, comma-separated")
+    ap.add_argument("--speeds", type=_speeds, default=(0.8, 1.0, 1.2, 1.4, 1.6),
+                    help="m/s: a list (0.8,1.2) or a range (0.8:1.6:0.2)")
     ap.add_argument("--control-points", type=int, default=None)
     ap.add_argument("--nodes-per-interval", type=int, default=None)
     args = ap.parse_args(argv)
     settings = WalkingSettings(control_points=args.control_points, nodes_per_interval=args.nodes_per_interval)
     print(f"step length from {MEASURED_RELATION['label']}; settings: control_points {settings.control_points}, "
           f"nodes_per_interval {settings.nodes_per_interval}", flush=True)
+    try:  # every case's inputs checked before the first solve
+        gaits = [GaitParameters(speed=v, step_length=round(float(measured_step_length(v)), 3)) for v in args.speeds]
+    except ValueError as err:
+        ap.error(str(err))
     failed = 0
-    for speed in args.speeds:
-        gait = GaitParameters(speed=speed, step_length=round(float(measured_step_length(speed)), 3))
-        size = WalkingProblem(gait, settings).counts()
+    for gait in gaits:
         t0 = time.perf_counter()
         res = predict_walking(gait, settings, verbose=False)
         wall = time.perf_counter() - t0
         s = res.summary
+        size = s["problem"]
         audit = s["audit"]
         ok = s["success"] and audit["passed"]
         failed += not ok
         g = gait_measures(res.arrays, s)
         verdict = "audit passed" if audit["passed"] else "audit FAILED: " + ", ".join(audit["failed"])
-        print(f"speed {speed:.2f} m/s  L {gait.step_length:.3f} m  T {gait.duration:.3f} s  "
+        print(f"speed {gait.speed:.2f} m/s  L {gait.step_length:.3f} m  T {gait.duration:.3f} s  "
               f"({size['variables_free']} variables, {size['constraints']} constraints, {size['nodes']} nodes): "
               f"{'converged' if s['success'] else 'NOT CONVERGED (' + s['status'] + ')'}, {s['iterations']} iterations, "
               f"{wall:.1f} s, objective {s['objective']:.4f}, {verdict}; peak vGRF {g['peak_vgrf_bw']:.2f} BW, "

@@ -281,8 +281,9 @@ def test_default_physical_solve_converges_with_feet_pushing_from_under_themselve
 def test_a_fast_walk_at_its_measured_step_length_solves_at_a_reduced_size():
     """1.6 m/s at the step length of the measured speed-step-length relation (0.801 m, a step
     of 0.5 s) on the physical formulation at its coarse size (m = 6; the full size is
-    ``scripts/bench_speeds.py``): converged, the paper's conditions and the dynamics hold, the
-    pelvis advances one step length per step (mean speed V), and nothing pulls on the ground.
+    ``scripts/bench_speeds.py``): converged, the paper's conditions and the dynamics hold (the
+    symmetry check advances the pelvis one step length per step: mean speed V), and nothing
+    pulls on the ground.
     m = 6 gives a contact phase a single spline piece, which the full audit does not accept:
     audit_risks says so before the solve."""
     from gaitkit.sweep.analysis import measured_step_length
@@ -296,9 +297,5 @@ def test_a_fast_walk_at_its_measured_step_length_solves_at_a_reduced_size():
     assert res.success and res.summary["status"] == "converged", res.summary["message"]
     problem = WalkingProblem(gait, settings)
     check_step(res, problem, upright=False)
-    c = res["coordinates"]
-    tx = DOF_NAMES.index("pelvis_tx")
-    assert c[-1, tx] - c[0, tx] == pytest.approx(gait.step_length, abs=2 * TOL)
     weight = problem.body_weight
     assert res["grf_left"][:, 2].min() >= -TOL * weight and res["grf_right"][:, 2].min() >= -TOL * weight
-    assert res.summary["inputs"]["gait"]["speed"] == 1.6
