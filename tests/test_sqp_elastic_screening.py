@@ -83,7 +83,8 @@ def test_screened_normal_solves_do_not_count_as_warm_started():
 
 
 class _StubQPs:
-    """Records which QPs the direction logic asks for; the normal QP is always inconsistent."""
+    """Records which QPs the direction logic asks for; the normal QP is always inconsistent
+    (ProxQP reports it infeasible, so every retry is tried)."""
 
     elastic_mode = "capped"
     feasibility_tolerance = 1e-4
@@ -98,7 +99,7 @@ class _StubQPs:
 
     def solve(self, *args, **kwargs):
         self.calls.append("relaxed" if kwargs.get("relax") else "normal")
-        return SimpleNamespace(iterations=1, elastic=False)
+        return SimpleNamespace(iterations=1, elastic=False, status="primal_infeasible", lin_max=1.0)
 
     def consistent(self, step):
         return False

@@ -217,3 +217,33 @@ def test_bounded_normal_step_qp_stops_at_its_own_iteration_limit(limit):
     assert 0 < qps.normal_ls_iterations <= limit
     assert all(h.qp.settings.max_iter == limit for h in qps._normal_ls.values())
     assert qps._normal.qp.settings.max_iter == SQPSettings().qp_max_iterations
+
+
+@pytest.mark.parametrize("lin_max, normal_solves", [(5.0, 1), (0.5, 4)])
+def test_a_normal_qp_at_its_iteration_limit_and_worse_than_not_moving_goes_to_the_elastic_qp(lin_max,
+                                                                                            normal_solves):
+    # violation 1 at x; the relaxed QP stops at ProxQP's iteration limit: with a step that
+    # violates its linearised rows by more than x violates the constraints (5 > 1) the plain
+    # and cold retries are skipped; with a better one (0.5) they still run (plain, cold, relaxed cold)
+    from types import SimpleNamespace
+
+    from gaitkit.sqp.solver import _SQP
+
+    p = FunctionProblem(1, constraints=lambda x: np.array([x[0]]), constraints_jacobian=lambda x: np.ones((1, 1)),
+                        c_lower=[1.0], c_upper=[1.0])
+    sqp = _SQP(p, ProblemData.from_problem(p), SQPSettings(), "feasibility", None)
+    failed = QPStep(d=np.zeros(1), y=np.zeros(1), z=np.zeros(1), iterations=1000, status="max_iter",
+                    lin_max=lin_max, lin_l1=lin_max, elastic=False, finite=True)
+    calls = []
+
+    def solve(*args, **kwargs):
+        calls.append(kwargs)
+        return failed
+
+    sqp.qps = SimpleNamespace(solve=solve, relaxes=lambda c: True, warm_started=True, consistent=lambda s: False)
+    sqp._relax_first = True
+    sqp._elastic_direction = lambda pt, H, v1, iters: ("elastic", iters)
+    pt = SimpleNamespace(c=np.zeros(1), g=np.zeros(1), jac=np.ones((1, 1)), x=np.zeros(1))
+    out = sqp._direction_tries(pt, np.eye(1), 1.0)
+    assert out == ("elastic", 1000 * normal_solves)
+    assert len(calls) == normal_solves and calls[0] == {"relax": True}

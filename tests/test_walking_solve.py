@@ -204,6 +204,37 @@ def test_interrupt_keeps_the_best_iterate(problem):
     assert np.all(np.isfinite(res["q"]))
 
 
+def test_a_coarse_stage_without_a_feasible_point_falls_through_to_the_fine_problem(monkeypatch):
+    """The coarse feasibility phase cut to one iteration (not feasible): no coarse effort phase
+    runs, the fine problem runs its own feasibility phase from the refined best iterate, and the
+    result does not claim success.  (The fine phases are stubbed: only the plan is checked.)"""
+    import gaitkit.walking.solve as solve_module
+
+    calls, run = [], solve_module._run
+
+    def short_run(problem, x0, solver, phase, sqp_settings, callback, verbose):
+        if problem.settings.control_points == 6:
+            out = run(problem, x0, solver, phase, solve_module.walking_sqp_settings(max_iterations=1), callback,
+                      verbose)
+        else:
+            out = {"x": np.array(x0), "objective": 0.0, "success": False, "status": "max_iterations",
+                   "message": "stub", "iterations": 0, "max_violation": float(problem.violation(x0).max())}
+        calls.append((problem.settings.control_points, phase, np.array(x0), out["x"]))
+        return out
+
+    monkeypatch.setattr(solve_module, "_run", short_run)
+    res = predict_walking(GaitParameters(), WalkingSettings(), restarts=0, verbose=False)
+    phases = res.summary["phases"]
+    assert [p["phase"] for p in phases] == ["coarse_feasibility", "feasibility", "optimize"]
+    assert [(m, phase) for m, phase, _, _ in calls] == [(6, "feasibility"), (9, "feasibility"), (9, "optimize")]
+    assert not phases[0]["success"] and phases[0]["max_violation"] > TOL
+    # the fine feasibility phase starts at the coarse best iterate, refined (the same splines)
+    fine = WalkingProblem(GaitParameters(), WalkingSettings())
+    coarse = solve_module.coarse_problem(fine)
+    np.testing.assert_allclose(calls[1][2], solve_module.refine(coarse, calls[0][3], fine), rtol=0, atol=1e-12)
+    assert not res.success and res.summary["best_iterate"]
+
+
 def test_bad_solver_name():
     with pytest.raises(ValueError, match="unknown solver 'ipopt'"):
         predict_walking(solver="ipopt")

@@ -68,6 +68,15 @@ _RADIUS_GROWTH = 1.25
 _RADIUS_SHRINK = 0.5
 
 
+def _hopeless(step: QPStep, vinf: float) -> bool:
+    """Whether a normal QP that failed is inconsistent beyond a retry: ProxQP ran to its
+    iteration limit and its step violates the linearised rows by more than ``x`` violates the
+    constraints (worse than not moving).  The plain and cold retries are for ProxQP's false
+    infeasibility verdicts; after such a failure they ran to the limit too (coarse feasibility
+    phase from q = 0: three 2600-iteration QPs, 15.7 s, before the elastic QP solved in 1.3 s)."""
+    return step.status == "max_iter" and step.lin_max > vinf
+
+
 class _Stop(Exception):
     """Internal: end the iteration with a status."""
 
@@ -378,17 +387,22 @@ class _SQP:
             return self._elastic_direction(pt, H, v1, iters)
         relaxes = qps.relaxes(pt.c)
         relaxed_cold = False   # the relaxed QP already failed from a cold start
+        vinf = violation(pt.c, self.data.c_lower, self.data.c_upper)[0]
         if self._relax_first:
             step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x, relax=True)
             iters += step.iterations
             if qps.consistent(step):
                 return step, iters, " r" if relaxes else ""
+            if _hopeless(step, vinf):
+                return self._elastic_direction(pt, H, v1, iters)
             relaxed_cold = not qps.warm_started
         if not (self._relax_first and not relaxes):   # else: the same QP, just solved
             step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x)
             iters += step.iterations
             if qps.consistent(step):
                 return step, iters, ""
+            if _hopeless(step, vinf):
+                return self._elastic_direction(pt, H, v1, iters)
         if qps.warm_started:
             # ProxQP's infeasibility test gives false positives from warm starts: retry cold.
             step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x, cold=True)

@@ -274,10 +274,24 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
     plan = (["feasibility"] if feasibility_first else []) + ["optimize"] + ["restart"] * restarts
     phases, x, interrupted = [], x0, False
     if coarse is not None:
-        phases, xc, interrupted = _phase_loop(coarse, x0, plan, prefix="coarse", **loop)
-        x = refine(coarse, xc, problem)
-        plan = ["optimize"] + ["restart"] * restarts
+        first = plan[:1] if feasibility_first else []
+        phases, xc, interrupted = _phase_loop(coarse, x0, first, prefix="coarse", **loop)
+        infeasible = bool(first) and bool(phases) and not phases[-1]["success"]
         stopped = interrupted or (phases and phases[-1]["status"] in ("interrupted", "callback"))
+        if not (infeasible or stopped):
+            more, xc, interrupted = _phase_loop(coarse, xc, plan[len(first):], prefix="coarse", **loop)
+            phases += more
+            stopped = interrupted or (phases and phases[-1]["status"] in ("interrupted", "callback"))
+        x = refine(coarse, xc, problem)
+        # a coarse stage that found no feasible point has no effort phase: the fine problem, with
+        # its own feasibility phase, starts from its best iterate (refined) rather than run the coarse
+        # effort phase and its restarts on an infeasible point
+        plan = (["feasibility"] if infeasible else []) + ["optimize"] + ["restart"] * restarts
+        if infeasible and not stopped:
+            log.info("coarse feasibility phase ended infeasible; the fine problem starts from its best iterate")
+            if verbose:
+                print(f"coarse stage: no feasible point (max violation {phases[-1]['max_violation']:.2e}); "
+                      "its effort phase is skipped and the fine problem starts from its best iterate", flush=True)
         if stopped:
             plan = []
     more, x, stop = _phase_loop(problem, x, plan, **loop)
