@@ -11,7 +11,9 @@ At each iterate ``x_k``:
    inconsistent (ProxQP reports infeasibility or the recomputed residual exceeds
    ``max(0.5 tol_feasibility, 100 qp_eps_abs)``), re-solve the plain QP, then once from a
    cold start (ProxQP's infeasibility test misfires on warm starts), and if it is still
-   inconsistent solve the elastic QP (:mod:`~.qp`);
+   inconsistent solve the elastic QP (:mod:`~.qp`) -- at once, without those retries, when
+   ProxQP stopped at its iteration limit with a step that violates the linearised rows more
+   than ``x_k`` violates the constraints (:func:`_hopeless`);
 3. stop if ``max_violation(x_k) <= tol_feasibility`` and
    ``kkt_residual(x_k) <= tol_optimality`` (:func:`~.merit.kkt_residual`, with
    the multipliers of the QP at ``x_k``, less those of a binding trust region:
