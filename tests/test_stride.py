@@ -262,3 +262,12 @@ def test_bad_input_is_refused(step):
     nan = dict(step, v=np.where(np.arange(55) == 3, np.nan, step["v"]))
     with pytest.raises(ValueError, match="non-finite"):
         build_strides(nan)
+    # the ZMP alone may be NaN (none exists without vertical ground force: an interrupted solve's
+    # best iterate), and stays NaN in both steps; an infinite one is still refused
+    gap = dict(step, zmp=step["zmp"].copy())
+    gap["zmp"][3] = np.nan
+    strides = build_strides(gap, 1)
+    assert np.isnan(strides.zmp).any(axis=1).sum() == 2 and np.isfinite(strides.coordinates).all()
+    gap["zmp"][3] = np.inf
+    with pytest.raises(ValueError, match="zmp holds non-finite"):
+        build_strides(gap)

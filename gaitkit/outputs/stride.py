@@ -166,7 +166,7 @@ class Stride:
         (N·m for rotations, N for translations).
     grf_left, grf_right : (n, 6) ground wrench on each foot ``[F; n_O]``, world axes, about the
         world origin (N, N·m).
-    zmp : (n, 3) m, world frame.
+    zmp : (n, 3) m, world frame; NaN where no ZMP exists (no vertical ground force).
     step_index : (n,) int, the step each sample belongs to (0, 1, ...).
     step_time, step_length : T (s) and L (m).
     """
@@ -233,7 +233,10 @@ def _validate_step(arrays: Mapping) -> dict:
         if step[key].shape != shape:
             raise ValueError(f"{key} must have shape {shape} (N = {n} samples of t), got {step[key].shape}")
     for key, value in step.items():
-        if not np.all(np.isfinite(value)):
+        # the ZMP alone may be NaN: it does not exist where the vertical ground force vanishes,
+        # which a best iterate kept from an interrupted solve can reach (the physical formulation
+        # is defined there, and its sampled step stores NaN)
+        if not np.all(np.isfinite(value) | (np.isnan(value) if key == "zmp" else False)):
             raise ValueError(f"{key} holds non-finite values")
     if abs(t[0]) > 1e-12 or np.any(np.diff(t) <= 0):
         raise ValueError("t must start at 0 (left heel strike) and increase strictly")
