@@ -49,33 +49,8 @@ def test_foot_split_adds_up_and_puts_each_cop_on_its_own_line():
             offsets.append(cop[1] - line[1])
         if parts["fz"].min() > 0.1 * w[2]:  # the common lateral offset (up to the smoothing)
             assert offsets[0] == pytest.approx(offsets[1], rel=1e-3, abs=1e-6)
-        if parts["fz"].min() >= 0:  # both push: horizontal force shared like the vertical load
-            np.testing.assert_allclose(grf[1, :2] * w[2], w[:2] * grf[1, 2], rtol=1e-4, atol=1e-4 * w[2] ** 2)
-        else:  # one foot would pull: its share of the horizontal force stays within [-0.1, 1.1]
-            share = grf[1, :2] / w[:2]
-            assert np.all((share >= -0.1 - 1e-12) & (share <= 1.1 + 1e-12))
-
-
-def test_the_horizontal_share_is_bounded_where_a_foot_would_pull():
-    # the basin bench's perturbed start 4 at its first node: vertical force -409 N, front load
-    # 7970 N (the ratio Fz_B / Fz_s was 2.4e5 and the torques 1e7 N m before the saturation)
-    from gaitkit.dynamics.grf import SHARE_SATURATION_WIDTH, share_saturation
-
-    h = SHARE_SATURATION_WIDTH
-    for fz, zmp_x in ((-409.0, -0.8), (735.0, -3.0), (1e-3, 0.5)):
-        w = np.array([150.0, -40.0, fz, 10.0, -zmp_x * fz, 3.0])
-        grf, parts, _ = foot_split(w, LINES)
-        np.testing.assert_allclose(grf.sum(0), w, atol=1e-9)  # still exact
-        share = grf[1, [0, 1, 5]] / w[[0, 1, 5]]
-        assert np.all((share >= -h - 1e-12) & (share <= 1 + h + 1e-12)), share
-    # the identity on [0, 1], continuous slope at both ends, levelling off outside
-    for r in (0.0, 0.3, 1.0):
-        assert share_saturation(r) == (r, 1.0)
-    for edge in (0.0, 1.0):
-        for sign in (-1, 1):
-            v, d = share_saturation(edge + sign * 1e-7)
-            assert v == pytest.approx(edge + sign * 1e-7, abs=1e-12) and d == pytest.approx(1.0, abs=1e-9)
-    assert share_saturation(1e6)[0] == pytest.approx(1 + h) and share_saturation(-1e6)[0] == pytest.approx(-h)
+        # horizontal force shared like the vertical load (up to the smoothing)
+        np.testing.assert_allclose(grf[1, :2] * w[2], w[:2] * grf[1, 2], rtol=1e-4, atol=1e-4 * w[2] ** 2)
 
 
 def test_foot_split_loads_both_feet_exactly_when_the_zmp_is_between_the_lines():
@@ -88,12 +63,8 @@ def test_foot_split_loads_both_feet_exactly_when_the_zmp_is_between_the_lines():
 
 def test_foot_split_jacobian_matches_finite_differences_and_is_defined_without_load():
     rng = np.random.default_rng(1)
-    # walking wrenches, a negative vertical force, none, and a ZMP far behind the rear line (share
-    # saturated above 1) or ahead of the front one (below 0)
     for w in [_walking_wrench(rng) for _ in range(3)] + [np.array([5.0, 1.0, -20.0, 2.0, 3.0, 0.5]),
-                                                         np.zeros(6),
-                                                         np.array([60.0, 10.0, 735.0, 5.0, 1.0 * 735, 2.0]),
-                                                         np.array([60.0, 10.0, 735.0, 5.0, -0.9 * 735, 2.0])]:
+                                                         np.zeros(6)]:
         grf, _, jac = foot_split(w, LINES, jacobian=True)
         assert np.all(np.isfinite(grf)) and np.all(np.isfinite(jac))
         h = 1e-6 * max(1.0, np.abs(w).max())

@@ -232,28 +232,6 @@ def distribute_grf(
 
 
 # --------------------------------------------------------------------------- per-foot split
-#: Width of the smooth levelling-off of the horizontal-force share outside [0, 1]
-#: (:func:`share_saturation`): the share stays within [-0.1, 1.1].  Without it, the paper's q = 0
-#: start had shares of 2-15 at the double-support nodes (the ZMP far behind the rear line) and two
-#: perturbed starts of the basin bench 2e5 (a vertical force near zero or negative), which made
-#: torque rows of 1e7 N m and the first QPs run to ProxQP's iteration limit.
-SHARE_SATURATION_WIDTH = 0.1
-
-
-def share_saturation(r: float) -> tuple[float, float]:
-    """``(sat(r), sat'(r))``: ``sat(r) = r`` on [0, 1], ``h tanh(r / h)`` below 0 and
-    ``1 + h tanh((r - 1) / h)`` above 1 (``h`` = :data:`SHARE_SATURATION_WIDTH`); twice
-    continuously differentiable (``tanh(u) = u - u^3 / 3 + ...``), within ``[-h, 1 + h]``."""
-    h = SHARE_SATURATION_WIDTH
-    if r < 0.0:
-        t = math.tanh(r / h)
-        return h * t, 1.0 - t * t
-    if r > 1.0:
-        t = math.tanh((r - 1.0) / h)
-        return 1.0 + h * t, 1.0 - t * t
-    return r, 1.0
-
-
 class FootLines:
     """The two contact lines of a double-support mode, for :func:`foot_split`.
 
@@ -303,10 +281,7 @@ def foot_split(wrench: np.ndarray, lines: FootLines, *, jacobian: bool = False):
     * the lateral moment left over about the two lines, ``D = N_y - a_y Fz - (b_y - a_y) Fz_B``
       (``D = Fz * delta``, delta the common lateral offset of the COPs from the points), and
       the horizontal force and vertical moment are shared in the ratio
-      ``rho = sat(Fz_B / Fz_s)`` of the vertical loads, ``sat`` the identity on [0, 1] that
-      levels off smoothly outside it (:func:`share_saturation`): where both feet push the ratio
-      is in [0, 1] and unchanged; where one foot would pull (the load rows violated, at a start
-      or trial point) it stays bounded instead of growing like ``1 / Fz_s``.
+      ``rho = Fz_B / Fz_s`` of the vertical loads.
 
     The two wrenches add up to ``W`` exactly whatever the state; the feet push
     (``Fz_A, Fz_B >= 0``) exactly when the ZMP lies between the lines, and both COPs are on their
@@ -334,7 +309,7 @@ def foot_split(wrench: np.ndarray, lines: FootLines, *, jacobian: bool = False):
     lat = mx - ay * fz - (by - ay) * fz_b  # = load_rows()[2] @ w
     root = math.sqrt(fz * fz + eps * eps)
     fz_s = 0.5 * (fz + root)
-    rho, d_sat = share_saturation(fz_b / fz_s)
+    rho = fz_b / fz_s
     wb = np.array((rho * fx, rho * fy, fz_b, by * fz_b + rho * lat, -bx * fz_b, rho * mz))
     grf = np.stack((w - wb, wb))
     parts = {"fz": np.array((fz - fz_b, fz_b)), "lateral_moment": float(lat)}
@@ -343,7 +318,7 @@ def foot_split(wrench: np.ndarray, lines: FootLines, *, jacobian: bool = False):
     # d/dW of fz_b, lat, fz_s, rho (rows over [fx, fy, fz, mx, my, mz])
     _, d_fzb, d_lat = lines.load_rows()
     d_fzs = np.array((0.0, 0.0, 0.5 * (1.0 + fz / root), 0.0, 0.0, 0.0))
-    d_rho = d_sat * (d_fzb - fz_b / fz_s * d_fzs) / fz_s
+    d_rho = (d_fzb - rho * d_fzs) / fz_s
     dwb = np.empty((6, 6))
     dwb[0] = rho * np.eye(6)[0] + fx * d_rho
     dwb[1] = rho * np.eye(6)[1] + fy * d_rho
