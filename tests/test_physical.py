@@ -310,34 +310,3 @@ def test_pelvis_accelerations_are_symmetric_across_heel_strike_rows():
     expected = (cdd[1] - S @ cdd[0])[[DOF_NAMES.index(n) for n in names]]
     np.testing.assert_allclose(problem.constraints(x)[rows], expected, atol=1e-10)
     assert np.all(problem.c_lower[rows] == 0) and np.all(problem.c_upper[rows] == 0)
-
-
-def test_contacting_points_between_the_knots_may_slide_only_slowly():
-    # physical formulation: at every node between the knots, each held point's horizontal velocity
-    # components (Pinocchio's frame velocity, here at a random posture) are bounded by
-    # STANCE_SLIP_SPEED; at the knots the point is held at rest instead; the paper has no such rows
-    from gaitkit.walking.problem import STANCE_SLIP_SPEED
-
-    problem = WalkingProblem(settings=WalkingSettings())
-    rng = np.random.default_rng(3)
-    x = np.clip(problem.initial_guess() + 0.02 * rng.standard_normal(problem.n), problem.x_lower, problem.x_upper)
-    c = problem.constraints(x)
-    labels = problem.constraint_labels
-    rows = {lab: i for i, lab in enumerate(labels) if lab.startswith("stance_slip@")}
-    expected = {f"stance_slip@{k}:{name}:{w}" for k in range(len(problem.t_nodes)) if not problem.contact_nodes[k]
-                for name in problem.node_contacts[k] for w in ("vx", "vy")}
-    assert set(rows) == expected and len(rows) > 0
-    P = problem.control_points(x)
-    B0, B1, B2 = problem.basis.matrices(problem.t_nodes)
-    q, v, _ = problem.cmap.to_pinocchio(B0 @ P, B1 @ P, B2 @ P)
-    data = create_data(problem.model)
-    for lab, i in rows.items():
-        k, name, w = int(lab.split("@")[1].split(":")[0]), lab.split(":")[1], lab.split(":")[2]
-        pin.forwardKinematics(problem.model, data, q[k], v[k])
-        pin.updateFramePlacements(problem.model, data)
-        vel = pin.getFrameVelocity(problem.model, data, problem.frames[name], pin.LOCAL_WORLD_ALIGNED).linear
-        assert c[i] == pytest.approx(vel["xy".index(w[1])], abs=1e-10)
-        assert problem.c_lower[i] == -STANCE_SLIP_SPEED and problem.c_upper[i] == STANCE_SLIP_SPEED
-    paper = WalkingProblem(settings=WalkingSettings(formulation="paper"))
-    paper.constraints(paper.initial_guess())
-    assert not any(lab.startswith("stance_slip@") for lab in paper.constraint_labels)

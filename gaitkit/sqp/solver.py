@@ -74,8 +74,9 @@ def _hopeless(step: QPStep, vinf: float) -> bool:
     """Whether a normal QP that failed is inconsistent beyond a retry: ProxQP ran to its
     iteration limit and its step violates the linearised rows by more than ``x`` violates the
     constraints (worse than not moving).  The plain and cold retries are for ProxQP's false
-    infeasibility verdicts; after such a failure they ran to the limit too (coarse feasibility
-    phase from q = 0: three 2600-iteration QPs, 15.7 s, before the elastic QP solved in 1.3 s)."""
+    infeasibility verdicts; after such a failure they ran to the limit too (the default walk's
+    coarse feasibility phase from q = 0, iteration 1: three QPs of ~2900 ProxQP iterations,
+    20 s, before the elastic QP solved in 2.3 s; ``docs/physical_formulation.md``)."""
     return step.status == "max_iter" and step.lin_max > vinf
 
 

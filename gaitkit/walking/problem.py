@@ -77,15 +77,6 @@ MIN_FZ = 0.05  # body weights: least vertical ground force, keeps the ZMP define
 #: Redfern et al. 2001, Ergonomics 44(13):1138-1166); 0.5 is a dry shoe-floor value below most
 #: measured ones (assumed, conservative), so it binds only on motions people would slip in.
 MU_FRICTION = 0.5
-#: Largest horizontal velocity component (m/s) of a contacting point at the nodes between the
-#: knots (physical formulation; at the knots the point is held at rest).  The audit allows a slip
-#: speed of 0.05 m/s: without these rows two of the five speeds of ``scripts/bench_speeds.py``
-#: ended in minima whose heel slid at 0.067 m/s just after heel strike (1.0 m/s) or whose ball
-#: slid 5.05 mm in all (1.4 m/s) between the knots; a bound, not an equality, since equalities at
-#: further nodes of one piece over-determine the spline (``contact_nodes``).  0.02 m/s per
-#: component (assumed) keeps the speed at the nodes within 0.028 m/s, below the audit's limit
-#: with room for the peaks between nodes.
-STANCE_SLIP_SPEED = 0.02
 #: Smoothing scale of the vertical force in the per-foot share of the horizontal force, body
 #: weights (:class:`gaitkit.dynamics.grf.FootLines`): negligible at the loads of walking (the share
 #: differs from Fz_B / Fz by < 3e-5 at Fz >= 1 BW) and positive at any trial point.
@@ -610,14 +601,6 @@ class WalkingProblem:
                     ups.append(np.full(1, np.inf))
                     kind = "stance_height" if name in held else "clearance"
                     labs.append(f"{kind}@{k}:{name}")
-                    if name in held and self.physical:
-                        # between the knots a held point may slide only slowly (STANCE_SLIP_SPEED)
-                        vals.append(vel[name][:2])
-                        contact_rows.append((len(jacs), dvel_dq[name][:2], dvel_dv[name][:2]))
-                        jacs.append(None)
-                        lows.append(np.full(2, -STANCE_SLIP_SPEED))
-                        ups.append(np.full(2, STANCE_SLIP_SPEED))
-                        labs += [f"stance_slip@{k}:{name}:{w}" for w in ("vx", "vy")]
             if contact_rows:
                 cj = self._node_jacobian(k, np.vstack([c_[1] for c_ in contact_rows]),
                                          np.vstack([c_[2] for c_ in contact_rows]),
