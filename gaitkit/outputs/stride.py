@@ -236,7 +236,7 @@ def _validate_step(arrays: Mapping) -> dict:
         # the ZMP alone may be NaN: it does not exist where the vertical ground force vanishes,
         # which a best iterate kept from an interrupted solve can reach (the physical formulation
         # is defined there, and its sampled step stores NaN)
-        if not np.all(np.isfinite(value) | (np.isnan(value) if key == "zmp" else False)):
+        if not np.all(~np.isinf(value) if key == "zmp" else np.isfinite(value)):
             raise ValueError(f"{key} holds non-finite values")
     if abs(t[0]) > 1e-12 or np.any(np.diff(t) <= 0):
         raise ValueError("t must start at 0 (left heel strike) and increase strictly")

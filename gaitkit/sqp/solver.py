@@ -70,14 +70,14 @@ _RADIUS_GROWTH = 1.25
 _RADIUS_SHRINK = 0.5
 
 
-def _hopeless(step: QPStep, vinf: float) -> bool:
+def _hopeless(step: QPStep, c: np.ndarray, data: ProblemData) -> bool:
     """Whether a normal QP that failed is inconsistent beyond a retry: ProxQP ran to its
     iteration limit and its step violates the linearised rows by more than ``x`` violates the
-    constraints (worse than not moving).  The plain and cold retries are for ProxQP's false
+    constraints ``c`` (worse than not moving; the violation is computed only for such a step).  The plain and cold retries are for ProxQP's false
     infeasibility verdicts; after such a failure they ran to the limit too (the default walk's
     coarse feasibility phase from q = 0, iteration 1: three QPs of ~2900 ProxQP iterations,
     20 s, before the elastic QP solved in 2.3 s; ``docs/physical_formulation.md``)."""
-    return step.status == "max_iter" and step.lin_max > vinf
+    return step.status == "max_iter" and step.lin_max > violation(c, data.c_lower, data.c_upper)[0]
 
 
 class _Stop(Exception):
@@ -390,13 +390,12 @@ class _SQP:
             return self._elastic_direction(pt, H, v1, iters)
         relaxes = qps.relaxes(pt.c)
         relaxed_cold = False   # the relaxed QP already failed from a cold start
-        vinf = violation(pt.c, self.data.c_lower, self.data.c_upper)[0]
         if self._relax_first:
             step = qps.solve(H, pt.g, pt.c, pt.jac, pt.x, relax=True)
             iters += step.iterations
             if qps.consistent(step):
                 return step, iters, " r" if relaxes else ""
-            if _hopeless(step, vinf):
+            if _hopeless(step, pt.c, self.data):
                 return self._elastic_direction(pt, H, v1, iters)
             relaxed_cold = not qps.warm_started
         if not (self._relax_first and not relaxes):   # else: the same QP, just solved
@@ -404,7 +403,7 @@ class _SQP:
             iters += step.iterations
             if qps.consistent(step):
                 return step, iters, ""
-            if _hopeless(step, vinf):
+            if _hopeless(step, pt.c, self.data):
                 return self._elastic_direction(pt, H, v1, iters)
         if qps.warm_started:
             # ProxQP's infeasibility test gives false positives from warm starts: retry cold.

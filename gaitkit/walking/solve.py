@@ -258,12 +258,17 @@ def _phase_loop(problem, x, plan, *, solver, sqp_settings, callback, verbose, pr
             phases.append(dict(_run(problem, x, solver, kind, sqp_settings, callback, verbose),
                                phase=f"{prefix} {phase}".strip().replace(" ", "_")))
             x = phases[-1]["x"]
-            if phases[-1]["status"] in ("interrupted", "callback"):
+            if _user_stopped(phases):
                 break  # the user stopped the solve: keep this best iterate, run nothing more
     except KeyboardInterrupt:
         interrupted = True
         x = phases[-1]["x"] if phases else x
     return phases, x, interrupted
+
+
+def _user_stopped(phases: list[dict]) -> bool:
+    """Whether the last phase run was stopped by the user (Ctrl-C or the callback)."""
+    return bool(phases) and phases[-1]["status"] in ("interrupted", "callback")
 
 
 def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, solver, feasibility_first,
@@ -277,11 +282,11 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
         first = plan[:1] if feasibility_first else []
         phases, xc, interrupted = _phase_loop(coarse, x0, first, prefix="coarse", **loop)
         infeasible = bool(first) and bool(phases) and not phases[-1]["success"]
-        stopped = interrupted or (phases and phases[-1]["status"] in ("interrupted", "callback"))
+        stopped = interrupted or _user_stopped(phases)
         if not (infeasible or stopped):
             more, xc, interrupted = _phase_loop(coarse, xc, plan[len(first):], prefix="coarse", **loop)
             phases += more
-            stopped = interrupted or (phases and phases[-1]["status"] in ("interrupted", "callback"))
+            stopped = interrupted or _user_stopped(phases)
         x = refine(coarse, xc, problem)
         # a coarse stage that found no feasible point has no effort phase: the fine problem, with
         # its own feasibility phase, starts from its best iterate (refined) rather than run the coarse
