@@ -235,6 +235,42 @@ def test_a_coarse_stage_without_a_feasible_point_falls_through_to_the_fine_probl
     assert not res.success and res.summary["best_iterate"]
 
 
+def test_a_restart_resumes_from_the_last_iterate_when_the_best_is_the_start_and_the_best_phase_is_kept(monkeypatch):
+    """A run whose iterates never came back within the feasibility tolerance reports its start
+    as best iterate; the next restart begins at its last iterate instead (the same start would
+    retrace the same path), later restarts at their predecessor's best iterate, and the solve
+    reports the feasible phase of least objective, not an infeasible last one.  (Phases stubbed.)"""
+    import gaitkit.walking.solve as solve_module
+
+    calls = []
+    script = {  # fine phases: (x offset from the phase's start, last_x offset, objective, max violation)
+        "optimize": (0.0, 0.01, 3.0, 0.0),
+        "restart1": (0.005, 0.005, 1.0, 0.0),
+        "restart2": (0.002, 0.002, 5.0, 0.5),
+    }
+
+    def stub(problem, x0, solver, phase, sqp_settings, callback, verbose):
+        x0 = np.array(x0)
+        if problem.settings.control_points == 6:  # the coarse stage: feasible and converged at once
+            return {"x": x0, "last_x": x0, "objective": 1.0, "success": True, "status": "converged",
+                    "message": "stub", "iterations": 0, "max_violation": 0.0}
+        key = "optimize" if not calls else f"restart{len(calls)}"
+        dx, dlast, f, viol = script[key]
+        calls.append(x0)
+        return {"x": x0 + dx, "last_x": x0 + dlast, "objective": f, "success": False, "status": "max_iterations",
+                "message": "stub", "iterations": 1, "max_violation": viol}
+
+    monkeypatch.setattr(solve_module, "_run", stub)
+    res = predict_walking(GaitParameters(), WalkingSettings(), restarts=2, verbose=False)
+    assert [p["phase"] for p in res.summary["phases"]] == ["coarse_feasibility", "coarse_optimize",
+                                                           "optimize", "restart", "restart"]
+    assert len(calls) == 3
+    np.testing.assert_array_equal(calls[1], calls[0] + 0.01)  # the optimize run's last iterate
+    np.testing.assert_array_equal(calls[2], calls[1] + 0.005)  # restart 1's best iterate
+    np.testing.assert_array_equal(res["x"], calls[1] + 0.005)  # feasible, least objective (1.0)
+    assert not res.success and res.summary["best_iterate"]
+
+
 def test_bad_solver_name():
     with pytest.raises(ValueError, match="unknown solver 'ipopt'"):
         predict_walking(solver="ipopt")

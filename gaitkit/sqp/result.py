@@ -126,6 +126,10 @@ class SQPResult:
         Per-iteration arrays, keys :data:`HISTORY_FIELDS`.
     phase : str
         ``"optimize"`` or ``"feasibility"``.
+    last_x : ndarray, shape (n,), or None
+        The last iterate, where the run stopped (``x`` when it converged).  A run whose
+        iterates all stayed outside the feasibility tolerance has its start as best iterate;
+        a continuation resumes from here instead (the same start would retrace the same path).
     """
 
     x: np.ndarray
@@ -143,6 +147,7 @@ class SQPResult:
     n_evaluations: int = 0
     history: Mapping[str, np.ndarray] = field(default_factory=dict)
     phase: str = "optimize"
+    last_x: np.ndarray | None = None
 
     @property
     def fun(self) -> float:

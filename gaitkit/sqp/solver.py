@@ -579,4 +579,5 @@ class _SQP:
                          max_violation=float(vinf), kkt_residual=float(kkt),
                          constraint_multipliers=np.array(y), bound_multipliers=np.array(z),
                          n_active=n_active, timings=timings, n_evaluations=self.ev.n_points,
-                         history=history, phase=self.phase)
+                         history=history, phase=self.phase,
+                         last_x=np.array(self.iterates[-1]["x"]) if self.iterates else np.array(x0))

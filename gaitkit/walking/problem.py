@@ -77,6 +77,12 @@ MIN_FZ = 0.05  # body weights: least vertical ground force, keeps the ZMP define
 #: Redfern et al. 2001, Ergonomics 44(13):1138-1166); 0.5 is a dry shoe-floor value below most
 #: measured ones (assumed, conservative), so it binds only on motions people would slip in.
 MU_FRICTION = 0.5
+#: Unit of the double-support load rows (``foot_load``, Fz_A, Fz_B >= 0): per cent of body weight.
+#: The solver's absolute feasibility tolerance (1e-3 in row units) then means 1e-5 BW, inside the
+#: audit's ``foot_pulling`` tolerance of 1e-4 BW (:data:`gaitkit.walking.audit.PULL_TOLERANCE_BW`);
+#: in body weights the rows could end 1e-3 BW below zero at an active load row (the rear foot
+#: at heel strike) and fail the audit while the solve converged.
+LOAD_ROW_SCALE = 100.0
 #: Smoothing scale of the vertical force in the per-foot share of the horizontal force, body
 #: weights (:class:`gaitkit.dynamics.grf.FootLines`): negligible at the loads of walking (the share
 #: differs from Fz_B / Fz by < 3e-5 at Fz >= 1 BW) and positive at any trial point.
@@ -666,7 +672,8 @@ class WalkingProblem:
     def _balance_rows(self, k: int) -> list[tuple]:
         """The balance rows of the physical formulation at node k as linear maps on the ground
         wrench ``W`` (6,): ``(name, A, lower, upper, labels)`` with the rows ``A @ W / BW`` in body
-        weights (times metres for moments) -- constant, built once per problem.
+        weights (times metres for moments; the load rows in per cent of body weight,
+        :data:`LOAD_ROW_SCALE`) -- constant, built once per problem.
 
         Single support: the COP (= ZMP) inside the stance foot's polygon, ``G N - h Fz <= 0``
         with ``N = (-M_y, M_x) = Fz * zmp`` (Eq. 30 multiplied by Fz > 0).  Double support
@@ -683,7 +690,7 @@ class WalkingProblem:
         fz_a, fz_b, lat = self.foot_lines[mode.name].load_rows()
         half = self.skeleton.foot_width / 2 * np.eye(6)[2]
         load_upper = np.array([0.0 if self.unloading[k] else np.inf, np.inf])
-        return [("foot_load", np.stack((fz_a, fz_b)), np.zeros(2), load_upper,
+        return [("foot_load", LOAD_ROW_SCALE * np.stack((fz_a, fz_b)), np.zeros(2), load_upper,
                  [f"foot_load@{k}:{mode.name}:{c}" for c in mode.support]),
                 ("foot_cop", np.stack((lat - half, -lat - half)), np.full(2, -np.inf), np.zeros(2),
                  [f"foot_cop@{k}:{mode.name}:{w}" for w in ("left", "right")])]

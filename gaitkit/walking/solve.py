@@ -78,7 +78,7 @@ def _run(problem, x0, solver: str, phase: str, sqp_settings, callback, verbose):
                 "status": str(res.status), "message": str(res.message), "iterations": int(res.nit),
                 "max_violation": float(problem.violation(res.x).max()), "kkt_residual": float(res.kkt_residual),
                 "n_active": int(res.n_active), "wall_time_s": float(res.timings.get("total", np.nan)),
-                "settings": asdict(settings)}
+                "settings": asdict(settings), "last_x": np.asarray(res.last_x)}
     from .scipy_solvers import solve_scipy
 
     method = "SLSQP" if solver == "slsqp" else "trust-constr"
@@ -242,11 +242,14 @@ def _phase_loop(problem, x, plan, *, solver, sqp_settings, callback, verbose, pr
     """Run the phases of ``plan`` from ``x``; returns ``(phases, x, interrupted)``."""
     phases = []
     interrupted = False
+    start = x
     try:
         for phase in plan:
             if phase == "restart":
                 if solver != "sqp" or phases[-1]["success"] or phases[-1]["status"] not in RESTARTABLE:
                     break
+                x = _restart_point(phases[-1], start)
+            start = x
             label = {"feasibility": "feasibility (constant objective)", "optimize": "minimise dynamic effort",
                      "restart": "minimise dynamic effort, restarted from the best iterate"}[phase]
             if prefix:
@@ -264,6 +267,28 @@ def _phase_loop(problem, x, plan, *, solver, sqp_settings, callback, verbose, pr
         interrupted = True
         x = phases[-1]["x"] if phases else x
     return phases, x, interrupted
+
+
+def _restart_point(previous: dict, start: np.ndarray) -> np.ndarray:
+    """Where a restart begins: the previous run's best iterate, or its last iterate when the
+    best is the run's own start (no iterate came back within the feasibility tolerance).  The
+    solve is deterministic, so a restart from the same start retraces the same path: a 40 lb
+    backpack solve ran its effort phase and six restarts from one feasible start, 700 iterations
+    each ending at an objective of 0.77 (violation 0.035) and each reporting the start (2.62)."""
+    x = previous["x"]
+    if np.array_equal(x, start) and previous.get("last_x") is not None:
+        return previous["last_x"]
+    return x
+
+
+def _best_phase(phases: list[dict], tol: float) -> dict:
+    """The phase whose point the solve reports: the last one if it converged, otherwise the
+    feasible one (max violation within ``tol``) of least objective, otherwise the last one."""
+    last = phases[-1]
+    feasible = [p for p in phases if p["max_violation"] <= tol]
+    if last["success"] or not feasible:
+        return last
+    return min(feasible, key=lambda p: p["objective"])
 
 
 def _user_stopped(phases: list[dict]) -> bool:
@@ -286,6 +311,7 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
         if not (infeasible or stopped):
             more, xc, interrupted = _phase_loop(coarse, xc, plan[len(first):], prefix="coarse", **loop)
             phases += more
+            xc = _best_phase(phases, (sqp_settings or walking_sqp_settings()).tol_feasibility)["x"]
             stopped = interrupted or _user_stopped(phases)
         x = refine(coarse, xc, problem)
         # a coarse stage that found no feasible point has no effort phase: the fine problem, with
@@ -300,6 +326,8 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
         if stopped:
             plan = []
     more, x, stop = _phase_loop(problem, x, plan, **loop)
+    if more:
+        x = _best_phase(more, (sqp_settings or walking_sqp_settings()).tol_feasibility)["x"]
     phases += more
     interrupted = interrupted or stop
     last = phases[-1] if phases else {"status": "interrupted", "message": "interrupted before the first iterate",
@@ -326,7 +354,7 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
         "message": last["message"],
         "best_iterate": not success,
         "iterations": int(sum(p.get("iterations", 0) for p in phases)),
-        "phases": [{k: v for k, v in p.items() if k not in ("x", "settings")} for p in phases],
+        "phases": [{k: v for k, v in p.items() if k not in ("x", "last_x", "settings")} for p in phases],
         "wall_time_s": time.perf_counter() - t_start,
         "objective": float(problem.objective(x)),
         "max_violation": viol,
