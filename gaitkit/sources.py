@@ -62,6 +62,17 @@ SOURCES: dict[str, str] = {
         "Natick/TR-89/044 (male foot breadth about 10 cm; stature of the 50th-percentile male "
         "about 1.75 m)."
     ),
+    "riener1999": (
+        "Riener R, Edrich T (1999). Identification of passive elastic joint moments in the lower "
+        "extremities. J Biomech 32(5):539-544 (double-exponential fits of the passive hip, knee and "
+        "ankle moments against the angles of the joints their muscles cross; "
+        ":mod:`gaitkit.model.passive`)."
+    ),
+    "miller2012": (
+        "Miller RH, Umberger BR, Caldwell GE (2012). Limitations to maximum sprinting speed imposed by "
+        "muscle mechanical properties. J Biomech 45(6):1092-1097 (their public code writes the "
+        "Riener & Edrich fits with dorsiflexion positive, the sign convention gaitkit uses)."
+    ),
     "assumed": "No study cited: an engineering choice of gaitkit, documented where it is made.",
 }
 

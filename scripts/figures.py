@@ -13,10 +13,11 @@ their figures: use it only after a change that cannot move them).
 Benches (names for ``--skip``): ``walk`` (``gaitkit walk`` and ``gaitkit validate`` on it),
 ``walk_paper`` (``gaitkit walk --formulation paper``),
 ``bench_walk`` (five solves of the default), ``backpack`` (0, 20, 40, 80 lb by continuation),
-``speeds`` (0.8 to 1.6 m/s at the measured step lengths), ``robustness`` (ten perturbed starts), ``opensim`` (OpenSim's kinematics and inverse dynamics
+``speeds`` (0.8 to 1.6 m/s at the measured step lengths), ``robustness`` (ten perturbed starts),
+``models`` (each model option's walk against measured gait), ``opensim`` (OpenSim's kinematics and inverse dynamics
 against gaitkit's), ``dynamics`` (cost per time node), ``sweep`` (cases per minute on Dask),
 ``determinism`` (the same solve in processes with other heap layouts, per ProxSuite build).
-The whole run takes about half an hour on a 2-core machine; run it on an otherwise
+The whole run takes about 80 minutes on a 2-core machine; run it on an otherwise
 idle machine, since the times are wall-clock times.  A bench that fails is reported as failed
 in the file, with its last lines, and the others still run.
 """
@@ -58,6 +59,8 @@ def _benches(work: Path) -> list[tuple[str, str, list[str], tuple[str, ...]]]:
          [PY, str(ROOT / "scripts" / "bench_speeds.py")], ()),
         ("robustness", "Basin: `python scripts/bench_robustness.py` (ten starts)",
          [PY, str(ROOT / "scripts" / "bench_robustness.py")], ()),
+        ("models", "Model options: `python scripts/bench_models.py` (each option's walk, validated)",
+         [PY, str(ROOT / "scripts" / "bench_models.py"), "--work", str(work / "models")], ()),
         ("opensim", "OpenSim: `python scripts/bench_opensim.py` on the default result",
          [PY, str(ROOT / "scripts" / "bench_opensim.py"), str(walk)], ("summary", "  worst", "  pelvis", "  more")),
         ("dynamics", "Dynamics: `python scripts/bench_dynamics.py`",

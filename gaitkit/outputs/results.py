@@ -13,6 +13,8 @@ Directory format (``FORMAT_VERSION``):
     on a uniform output grid over the step (``t[0] = 0``, ``t[-1] = T``): ``t`` (N,), ``q`` (N, 56)
     in Pinocchio's configuration order for the URDF with a free-flyer root, ``v`` (N, 55),
     ``a`` (N, 55), ``tau`` (N, 55) real torques after the GRF is applied (Pinocchio's v order),
+    the net joint moments; ``tau_passive`` (N, 55) their passive part (zero without a passive-moment
+    model; optional: results written before it lack it),
     ``grf_left``, ``grf_right`` (N, 6): the wrench the ground exerts on that foot, world axes,
     about the world origin, force then moment; ``zmp`` (N, 3) world frame; ``coordinates`` (N, 55)
     in gaitkit's coordinate order; ``dof_names`` (55,) gaitkit's coordinate names;

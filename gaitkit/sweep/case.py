@@ -66,14 +66,11 @@ def child_main(work: Path) -> int:
         from gaitkit.outputs.results import save_result
         from ..walking.problem import WalkingSettings
         from ..walking.solve import predict_walking, walking_sqp_settings
+        from .grid import model_settings
 
         c, s = req["case"], req["settings"]
         gait = GaitParameters(speed=c["speed"], step_length=c["step_length"])
-        settings = WalkingSettings(formulation=s.get("formulation", "physical"), control_points=s.get("control_points"),
-                                   nodes_per_interval=s.get("nodes_per_interval"),
-                                   contact_nodes_per_interval=s.get("contact_nodes_per_interval"),
-                                   backpack_model=s.get("backpack_model", "point"), freeze=tuple(s.get("freeze", ())),
-                                   height=c["height"], mass=c["mass"], backpack_kg=c["backpack"])
+        settings = WalkingSettings(**model_settings(s), height=c["height"], mass=c["mass"], backpack_kg=c["backpack"])
         sqp = {"verbose": False}
         if s.get("max_iterations") is not None:
             sqp["max_iterations"] = s["max_iterations"]

@@ -47,7 +47,17 @@ MAX_CASES = 1_000_000
 #: keys of the ``[settings]`` table of a spec file and their types
 SETTING_TYPES = {"formulation": str, "control_points": int, "nodes_per_interval": int,
                  "contact_nodes_per_interval": int, "backpack_model": str, "freeze": list,
-                 "max_iterations": int, "restarts": int}
+                 "passive_moments": str, "max_iterations": int, "restarts": int}
+
+
+def model_settings(s: dict) -> dict:
+    """The ``WalkingSettings`` keywords of a sweep's ``[settings]`` table (the solver's
+    ``max_iterations`` and ``restarts`` are not among them; subject and load come per case)."""
+    return {"formulation": s.get("formulation", "physical"), "control_points": s.get("control_points"),
+            "nodes_per_interval": s.get("nodes_per_interval"),
+            "contact_nodes_per_interval": s.get("contact_nodes_per_interval"),
+            "backpack_model": s.get("backpack_model", "point"), "freeze": tuple(s.get("freeze", ())),
+            "passive_moments": s.get("passive_moments", "none")}
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 
@@ -183,12 +193,8 @@ class SweepSpec:
     def walking_settings(self, case: Case):
         from ..walking.problem import WalkingSettings
 
-        s = self.settings
-        return WalkingSettings(formulation=s.get("formulation", "physical"), control_points=s.get("control_points"),
-                               nodes_per_interval=s.get("nodes_per_interval"),
-                               contact_nodes_per_interval=s.get("contact_nodes_per_interval"),
-                               backpack_model=s.get("backpack_model", "point"), freeze=tuple(s.get("freeze", ())),
-                               height=case.height, mass=case.mass, backpack_kg=case.backpack)
+        return WalkingSettings(**model_settings(self.settings), height=case.height, mass=case.mass,
+                               backpack_kg=case.backpack)
 
     def gait(self, case: Case):
         from gaitkit.walking.gait import GaitParameters
@@ -243,10 +249,7 @@ def _check_settings(settings: dict) -> dict:
     if out.get("restarts") is not None and out["restarts"] < 0:
         raise SweepInputError(f"setting restarts must be at least 0, got {out['restarts']}")
     try:
-        ws = WalkingSettings(formulation=out.get("formulation", "physical"), control_points=out.get("control_points"),
-                             nodes_per_interval=out.get("nodes_per_interval"),
-                             contact_nodes_per_interval=out.get("contact_nodes_per_interval"),
-                             backpack_model=out.get("backpack_model", "point"), freeze=tuple(out.get("freeze", ())))
+        ws = WalkingSettings(**model_settings(out))
     except ValueError as err:
         raise SweepInputError(f"sweep settings: {err}") from None
     # resolved: a setting left to its default and the same default spelled out are one input
@@ -261,6 +264,8 @@ def _check_settings(settings: dict) -> dict:
                 "restarts": out.get("restarts", inspect.signature(predict_walking).parameters["restarts"].default)}
     if ws.contact_nodes_per_interval is not None:
         resolved["contact_nodes_per_interval"] = ws.contact_nodes_per_interval
+    if ws.passive_moments != "none":  # named only when chosen: sweeps made before it stay the same input
+        resolved["passive_moments"] = ws.passive_moments
     return resolved
 
 

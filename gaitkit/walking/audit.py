@@ -11,7 +11,8 @@ check                         quantity                                          
 ============================  =========================================================  =========
 ``zmp_outside_support``       distance of the ZMP outside the support polygon of the      5 mm
                               touching points (at their actual positions)
-``torque_ratio``              max ``|tau_i| / |tau_i|max`` over the body DOFs            1.02
+``torque_ratio``              max ``|tau_i| / |tau_i|max`` over the body DOFs (active     1.02
+                              part with a passive-moment model)
 ``contact_height``            max ``|z|`` of a point while it is in contact               2 mm
 ``contact_slip_speed``        max horizontal speed of a point in contact                  0.05 m/s
 ``contact_slip_total``        horizontal path length of a point over one contact          5 mm
@@ -33,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from gaitkit.model.dofs import BODY_DOF_NAMES
+from gaitkit.model.passive import passive_moments
 from gaitkit.walking.gait import FOOT_POINTS, _convex_hull
 from gaitkit.dynamics.two_step import two_step
 from gaitkit.dynamics.zmp import NoZMPError, cop_from_wrenches
@@ -54,8 +56,9 @@ UNITS = {"zmp_outside_support": "m", "torque_ratio": "", "contact_height": "m", 
          "contact_slip_total": "m", "cop_outside_sole": "m", "foot_pulling": "BW", "friction_required": ""}
 #: a foot is taken as loaded (COP and friction defined) above this vertical force (body weights)
 LOADED_BW = 0.01
-#: tolerance of the ``foot_pulling`` check, body weights: numerically zero (0.08 N for 80 kg), far
-#: inside the solver's feasibility tolerance on the load rows (1e-3 BW).  A foot whose load bound
+#: tolerance of the ``foot_pulling`` check, body weights: numerically zero (0.08 N for 80 kg), ten
+#: times the solver's feasibility tolerance on the load rows (1e-5 BW: rows in per cent of body
+#: weight, :data:`gaitkit.walking.problem.LOAD_ROW_SCALE`).  A foot whose load bound
 #: is active ends within rounding of zero on either side: measured -2.1e-6 BW at the heel-strike
 #: node with the 80 lb pack; the former 1e-6 failed that step's audit on rounding alone
 PULL_TOLERANCE_BW = 1e-4
@@ -128,7 +131,8 @@ def audit_step(problem: WalkingProblem, x: np.ndarray, n_samples: int = 201) -> 
     dt = t[1] - t[0]
     B0, B1, B2 = problem.basis.matrices(t)
     P = problem.control_points(x)
-    q, v, a = problem.cmap.to_pinocchio(B0 @ P, B1 @ P, B2 @ P)
+    coords = B0 @ P
+    q, v, a = problem.cmap.to_pinocchio(coords, B1 @ P, B2 @ P)
     bw = problem.body_weight
     half = problem.skeleton.foot_width / 2
     tmax = problem.tau_max
@@ -150,7 +154,10 @@ def audit_step(problem: WalkingProblem, x: np.ndarray, n_samples: int = 201) -> 
         except NoZMPError:  # the paper's split needs a ZMP: the ground would have to pull here
             keep("foot_pulling", -math.inf, ["no ZMP (free fall)", float(tk)], lower=True)
             continue
-        ratio = np.abs(r.tau[problem.body_v]) / tmax
+        active = r.tau[problem.body_v]
+        if problem.passive:  # the limits are the muscles' strength: on the active part
+            active = active - passive_moments(coords[k], problem.settings.passive_moments)[0][6:]
+        ratio = np.abs(active) / tmax
         i = int(np.argmax(ratio))
         keep("torque_ratio", ratio[i], [BODY_DOF_NAMES[i], float(tk)])
         pin.forwardKinematics(model, kd, q[k], v[k])

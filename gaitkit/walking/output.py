@@ -6,6 +6,7 @@ import numpy as np
 import pinocchio as pin
 
 from gaitkit.model.dofs import DOF_NAMES
+from gaitkit.model.passive import passive_moments
 from gaitkit.dynamics.two_step import two_step
 from .problem import WalkingProblem
 
@@ -23,8 +24,9 @@ def sample_trajectory(problem: WalkingProblem, x: np.ndarray, n_samples: int = 1
 
     Returns a dict with ``t, q, v, a, tau, grf_left, grf_right, zmp, coordinates, control_points,
     dof_names, v_names`` (shapes in :mod:`gaitkit.outputs.results`).  ``tau`` are the real torques of the
-    two-step algorithm (root components ~ 0); ``grf_*`` the per-foot ground wrench in world axes
-    about the origin.
+    two-step algorithm (root components ~ 0), the net joint moments; ``tau_passive`` their passive
+    part (zero without a passive-moment model), so ``tau - tau_passive`` is the active, muscular
+    part; ``grf_*`` the per-foot ground wrench in world axes about the origin.
     """
     if n_samples < 2:
         raise ValueError(f"n_samples must be at least 2, got {n_samples!r}")
@@ -36,6 +38,7 @@ def sample_trajectory(problem: WalkingProblem, x: np.ndarray, n_samples: int = 1
     c, cd, cdd = B0 @ P, B1 @ P, B2 @ P
     q, v, a = problem.cmap.to_pinocchio(c, cd, cdd)
     tau = np.zeros((n_samples, model.nv))
+    tau_passive = np.zeros((n_samples, model.nv))
     grf = {"l": np.zeros((n_samples, 6)), "r": np.zeros((n_samples, 6))}
     zmp = np.zeros((n_samples, 3))
     for k in range(n_samples):
@@ -44,13 +47,16 @@ def sample_trajectory(problem: WalkingProblem, x: np.ndarray, n_samples: int = 1
                      derivatives=False, foot_lines=problem.foot_lines.get(mode.name),
                      zmp_required=not problem.physical)
         tau[k], zmp[k] = r.tau, r.zmp
+        if problem.passive:
+            tau_passive[k, problem.body_v] = passive_moments(c[k], problem.settings.passive_moments)[0][6:]
         for row, fid in enumerate(r.frame_ids):
             if fid < 0:
                 continue
             side = model.frames[int(fid)].name[-1]
             grf[side][k] += r.grf[row]
     return {
-        "t": t, "q": q, "v": v, "a": a, "tau": tau, "grf_left": grf["l"], "grf_right": grf["r"], "zmp": zmp,
+        "t": t, "q": q, "v": v, "a": a, "tau": tau, "tau_passive": tau_passive, "grf_left": grf["l"],
+        "grf_right": grf["r"], "zmp": zmp,
         "coordinates": c, "control_points": P, "dof_names": np.array(DOF_NAMES), "v_names": np.array(v_names(model)),
     }
 

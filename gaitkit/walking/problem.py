@@ -60,6 +60,7 @@ from gaitkit.model.dofs import BODY_DOF_NAMES, DOF_NAMES, DOF_TABLE, dof
 from gaitkit.walking.gait import FOOT_POINTS, GaitModel, GaitParameters, polygon_halfplanes
 from gaitkit.dynamics.grf import FootLines, foot_split
 from gaitkit.model.mirror import mirror_matrix
+from gaitkit.model.passive import check_passive_model, passive_moments
 from gaitkit.model.pinocchio_model import create_data, frame_id, load_model
 from gaitkit.model.presets import coordinate_bounds, neutral_coordinates
 from gaitkit.model.skeleton import Skeleton, build_skeleton
@@ -157,6 +158,10 @@ class WalkingSettings:
     height, mass : the subject (default the paper's 50th-percentile male).
     backpack_kg : backpack mass (0: none), applied as the paper's point load.
     backpack_model : ``"point"`` (the paper) or ``"rigid"`` (a rigid mass on the thorax).
+    passive_moments : ``"none"`` (default; the paper: all of the joint torque is effort) or
+        ``"riener1999"``: passive moments of the hip, knee and ankle (Riener & Edrich 1999,
+        :mod:`gaitkit.model.passive`); the effort and the torque limits then apply to the active
+        part ``tau - tau_passive``, while ``tau`` in the results stays the net joint moment.
     """
 
     formulation: str = "physical"
@@ -169,6 +174,7 @@ class WalkingSettings:
     mass: float | None = None
     backpack_kg: float = 0.0
     backpack_model: str = "point"
+    passive_moments: str = "none"
 
     def __post_init__(self):
         if self.formulation not in FORMULATIONS:
@@ -203,6 +209,7 @@ class WalkingSettings:
             raise ValueError(f"backpack_model must be 'point' or 'rigid', got {self.backpack_model!r}")
         if not math.isfinite(self.backpack_kg) or self.backpack_kg < 0:
             raise ValueError(f"backpack mass must be a non-negative number of kg, got {self.backpack_kg!r}")
+        check_passive_model(self.passive_moments)
 
 
 def event_knots(m: int, gait: GaitParameters) -> np.ndarray:
@@ -317,6 +324,7 @@ class WalkingProblem:
         T = self.gait_params.duration
         m = s.control_points
         self.physical = s.formulation == "physical"
+        self.passive = s.passive_moments != "none"
         if self.physical:
             self.basis = BSplineBasis(m, T, interior_knots=event_knots(m, self.gait_params))
         else:
@@ -534,6 +542,10 @@ class WalkingProblem:
             for key in node_out:
                 node_out[key].append(getattr(r, key))
             tau_b = r.tau[self.body_v]
+            if self.passive:
+                # effort and limits on the active part: tau - tau_passive(c) (joint angles only)
+                tp, dtp = passive_moments(c[k], self.settings.passive_moments)
+                tau_b = tau_b - tp[6:]
             # one chain rule for the node's dynamic rows (torques, ground wrench, ZMP): the per-call
             # overhead of _node_jacobian, not its arithmetic, dominated the evaluation
             bv, nb = self.body_v, self.body_v.size
@@ -541,6 +553,8 @@ class WalkingProblem:
                 (r.dtau_dq, r.dwrench_dq, r.dzmp_dq), (r.dtau_dv, r.dwrench_dv, r.dzmp_dv),
                 (r.dtau_da, r.dwrench_da, r.dzmp_da))))
             jt, wj, zj = dyn[:nb], dyn[nb:nb + 6], dyn[nb + 6:nb + 8]
+            if self.passive:
+                jt = jt - (dtp[6:, None, :] * self.B0[k][None, :, None]).reshape(nb, -1)
             fz_jac = wj[2:3]
             # rows scaled by |tau|max: the limit is [-1, 1] and the tolerance relative to the strength
             blocks.append(Block("torque", tau_b / tmax, jt / tmax[:, None], -np.ones_like(tmax), np.ones_like(tmax),
