@@ -279,9 +279,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "lumbar_extension,upperthoracic_extension (trunk upright relative to the pelvis)")
     w.add_argument("--backpack-model", choices=("point", "rigid"), default="point",
                    help="point force (the paper) or rigid mass on the thorax (default %(default)s)")
-    w.add_argument("--passive-moments", choices=("none", "riener1999"), default="none",
-                   help="passive hip, knee and ankle moments (Riener & Edrich 1999): effort and torque limits on "
-                        "the active part only (default %(default)s: all of the joint torque is effort)")
+    w.add_argument("--passive-moments", choices=("none", "riener1999"), default=None,
+                   help="passive hip, knee and ankle moments: riener1999 (Riener & Edrich 1999; default physical), "
+                        "effort and torque limits on the active part only; none (default paper): all of the "
+                        "joint torque is effort")
     w.add_argument("--height", type=_positive_float("--height"), default=None, help="subject stature in m")
     w.add_argument("--mass", type=_positive_float("--mass"), default=None, help="subject body mass in kg")
     w.add_argument("--quiet", action="store_true", help="no iteration table")

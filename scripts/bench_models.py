@@ -30,9 +30,9 @@ from gaitkit.walking.solve import predict_walking
 
 #: (name, what it is, WalkingSettings changes)
 MODELS = (
-    ("default", "the default model (physical formulation)", {}),
-    ("passive", "passive hip, knee and ankle moments (Riener & Edrich 1999): passive_moments='riener1999'",
-     {"passive_moments": "riener1999"}),
+    ("default", "the default model (physical formulation, passive moments of Riener & Edrich 1999)", {}),
+    ("no-passive", "without passive joint moments: passive_moments='none' (all of the joint torque is effort)",
+     {"passive_moments": "none"}),
     ("paper", "the paper's formulation as published (Xiang et al. 2009): formulation='paper'",
      {"formulation": "paper"}),
 )
@@ -73,12 +73,12 @@ def main(argv=None) -> int:
               f"objective {s['objective']:.4f}, audit {verdict}", flush=True)
         rows.append((name, s["objective"], verdict, r, ratio))
     print()
-    print(f"{'option':<9} {'objective':>9}  {'audit':<8} {'r hip/knee/ankle':>17} {'r moments h/k/a':>17} "
+    print(f"{'option':<10} {'objective':>9}  {'audit':<8} {'r hip/knee/ankle':>17} {'r moments h/k/a':>17} "
           f"{'r vGRF':>6} {'r AP':>6}  pelvis ranges x measured (tilt/obliquity/rotation)")
     for name, f, verdict, r, ratio in rows:
         angles = "/".join(f"{r[k]:.2f}" for k in ANGLES)
         moments = "/".join(f"{r[k]:.2f}" for k in MOMENTS)
-        print(f"{name:<9} {f:>9.4f}  {verdict.split(':')[0]:<8} {angles:>17} {moments:>17} {r['grf_vert_BW']:>6.2f} "
+        print(f"{name:<10} {f:>9.4f}  {verdict.split(':')[0]:<8} {angles:>17} {moments:>17} {r['grf_vert_BW']:>6.2f} "
               f"{r['grf_ap_BW']:>6.2f}  {'/'.join(f'{x:.1f}' for x in ratio)}")
     print(f"reference: {rep.reference_name}; left limb; results in {work}")
     p = provenance()

@@ -74,6 +74,12 @@ def test_passive_moments_resist_the_ends_of_the_ranges():
         assert np.all(np.diff(vals) < 0), name
 
 
+def test_the_physical_formulation_takes_passive_moments_and_the_paper_none():
+    assert WalkingSettings().passive_moments == "riener1999"
+    assert WalkingSettings(formulation="paper").passive_moments == "none"  # as published
+    assert WalkingSettings(passive_moments="none").passive_moments == "none"
+
+
 def test_unknown_passive_model_is_refused_with_its_name():
     with pytest.raises(ValueError, match="'elastic'.*none, riener1999"):
         WalkingSettings(passive_moments="elastic")
@@ -88,7 +94,7 @@ def test_unknown_passive_model_is_refused_with_its_name():
 @pytest.fixture(scope="module")
 def problems():
     small = dict(formulation="physical", control_points=6, nodes_per_interval=2)
-    return (WalkingProblem(GaitParameters(), WalkingSettings(**small)),
+    return (WalkingProblem(GaitParameters(), WalkingSettings(**small, passive_moments="none")),
             WalkingProblem(GaitParameters(), WalkingSettings(**small, passive_moments="riener1999")))
 
 

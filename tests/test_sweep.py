@@ -135,20 +135,22 @@ def test_spec_file_gives_the_same_spec_as_the_command_line(tmp_path):
         validate_cases(SweepSpec(axes=data["axes"], settings=data["settings"]))
 
 
-def test_the_passive_moment_model_is_a_sweep_setting_named_only_when_chosen():
+def test_the_passive_moment_model_is_a_resolved_sweep_setting():
     plain = SweepSpec(axes={"speed": "1.2"})
-    chosen = SweepSpec(axes={"speed": "1.2"}, settings={"passive_moments": "riener1999"})
-    assert "passive_moments" not in plain.inputs()["settings"]  # sweeps from before it: the same input
-    assert chosen.inputs()["settings"]["passive_moments"] == "riener1999"
-    case = chosen.cases()[0]
-    assert chosen.walking_settings(case).passive_moments == "riener1999"
-    assert plain.walking_settings(plain.cases()[0]).passive_moments == "none"
+    chosen = SweepSpec(axes={"speed": "1.2"}, settings={"passive_moments": "none"})
+    paper = SweepSpec(axes={"speed": "1.2"}, settings={"formulation": "paper"})
+    # resolved: a sweep made with another passive model (or before the setting existed) is another input
+    assert plain.inputs()["settings"]["passive_moments"] == "riener1999"
+    assert chosen.inputs()["settings"]["passive_moments"] == "none"
+    assert paper.inputs()["settings"]["passive_moments"] == "none"
+    assert chosen.walking_settings(chosen.cases()[0]).passive_moments == "none"
+    assert plain.walking_settings(plain.cases()[0]).passive_moments == "riener1999"
     with pytest.raises(SweepInputError, match="'elastic'"):
         SweepSpec(axes={"speed": "1.2"}, settings={"passive_moments": "elastic"})
     from gaitkit.sweep.cli import spec_from_args
 
-    spec, _ = spec_from_args(parser().parse_args(["sweep", "--speed", "1.2", "--passive-moments", "riener1999"]))
-    assert spec.inputs()["settings"]["passive_moments"] == "riener1999"
+    spec, _ = spec_from_args(parser().parse_args(["sweep", "--speed", "1.2", "--passive-moments", "none"]))
+    assert spec.inputs()["settings"]["passive_moments"] == "none"
 
 
 @pytest.mark.parametrize("argv, needle", [

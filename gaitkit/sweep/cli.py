@@ -48,7 +48,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("--contact-nodes-per-interval", type=_int_at_least("--contact-nodes-per-interval"), default=None)
     s.add_argument("--backpack-model", choices=("point", "rigid"), default=None, help="default point")
     s.add_argument("--freeze", default=None, metavar="DOF[,DOF...]", help="further DOFs held at neutral")
-    s.add_argument("--passive-moments", choices=("none", "riener1999"), default=None, help="default none")
+    s.add_argument("--passive-moments", choices=("none", "riener1999"), default=None,
+                   help="default riener1999 (physical), none (paper)")
     s.add_argument("--max-iterations", type=_int_at_least("--max-iterations"), default=None,
                    help="SQP iterations per run (default as gaitkit walk)")
     s.add_argument("--restarts", type=_int_at_least("--restarts", 0), default=None,

@@ -57,7 +57,7 @@ def model_settings(s: dict) -> dict:
             "nodes_per_interval": s.get("nodes_per_interval"),
             "contact_nodes_per_interval": s.get("contact_nodes_per_interval"),
             "backpack_model": s.get("backpack_model", "point"), "freeze": tuple(s.get("freeze", ())),
-            "passive_moments": s.get("passive_moments", "none")}
+            "passive_moments": s.get("passive_moments")}
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 
@@ -264,8 +264,7 @@ def _check_settings(settings: dict) -> dict:
                 "restarts": out.get("restarts", inspect.signature(predict_walking).parameters["restarts"].default)}
     if ws.contact_nodes_per_interval is not None:
         resolved["contact_nodes_per_interval"] = ws.contact_nodes_per_interval
-    if ws.passive_moments != "none":  # named only when chosen: sweeps made before it stay the same input
-        resolved["passive_moments"] = ws.passive_moments
+    resolved["passive_moments"] = ws.passive_moments
     return resolved
 
 

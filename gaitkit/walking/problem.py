@@ -97,8 +97,8 @@ ACCEL_SYMMETRIC = ("pelvis_tx", "pelvis_ty", "pelvis_tz")
 #: 1.4 m/s but not at 1.6 m/s, 0.801 m (ZMP and COP 6.5 mm outside between the nodes, and its
 #: coarse stage stalled in feasibility); four pass all five speeds of ``scripts/bench_speeds.py``
 #: (``docs/physical_formulation.md``, "Other speeds").
-FORMULATIONS = {"physical": {"control_points": 9, "nodes_per_interval": 4},
-                "paper": {"control_points": 6, "nodes_per_interval": 2}}
+FORMULATIONS = {"physical": {"control_points": 9, "nodes_per_interval": 4, "passive_moments": "riener1999"},
+                "paper": {"control_points": 6, "nodes_per_interval": 2, "passive_moments": "none"}}
 
 
 class TrialPointError(ValueError):
@@ -158,10 +158,11 @@ class WalkingSettings:
     height, mass : the subject (default the paper's 50th-percentile male).
     backpack_kg : backpack mass (0: none), applied as the paper's point load.
     backpack_model : ``"point"`` (the paper) or ``"rigid"`` (a rigid mass on the thorax).
-    passive_moments : ``"none"`` (default; the paper: all of the joint torque is effort) or
-        ``"riener1999"``: passive moments of the hip, knee and ankle (Riener & Edrich 1999,
-        :mod:`gaitkit.model.passive`); the effort and the torque limits then apply to the active
-        part ``tau - tau_passive``, while ``tau`` in the results stays the net joint moment.
+    passive_moments : ``"riener1999"`` (default physical): passive moments of the hip, knee and
+        ankle (Riener & Edrich 1999, :mod:`gaitkit.model.passive`); the effort and the torque
+        limits apply to the active part ``tau - tau_passive``, while ``tau`` in the results stays
+        the net joint moment.  ``"none"`` (default paper, as published): all of the joint torque
+        is effort.
     """
 
     formulation: str = "physical"
@@ -174,13 +175,13 @@ class WalkingSettings:
     mass: float | None = None
     backpack_kg: float = 0.0
     backpack_model: str = "point"
-    passive_moments: str = "none"
+    passive_moments: str | None = None
 
     def __post_init__(self):
         if self.formulation not in FORMULATIONS:
             raise ValueError(f"formulation must be one of {', '.join(FORMULATIONS)}, got {self.formulation!r}")
         defaults = FORMULATIONS[self.formulation]
-        for name in ("control_points", "nodes_per_interval"):
+        for name in ("control_points", "nodes_per_interval", "passive_moments"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, defaults[name])
         least = 6 if self.formulation == "physical" else 4
