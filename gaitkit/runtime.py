@@ -199,3 +199,9 @@ def provenance() -> dict:
                     "allocator_pinned": bool(_allocator_pinned)},
         "proxqp_build": proxqp_build(),
     }
+
+
+def machine_line() -> str:
+    """One line naming the machine and versions, for the benches' output."""
+    p = provenance()
+    return f"machine: {p['machine']['cpu']}, {p['machine']['cores']} cores; python {p['python']}; {p['versions']}"

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from gaitkit.outputs.results import save_result
 from gaitkit.outputs.validation import validate_result
-from gaitkit.runtime import provenance
+from gaitkit.runtime import machine_line
 from gaitkit.walking.gait import GaitParameters
 from gaitkit.walking.problem import WalkingSettings
 from gaitkit.walking.solve import predict_walking
@@ -81,8 +81,7 @@ def main(argv=None) -> int:
         print(f"{name:<10} {f:>9.4f}  {verdict.split(':')[0]:<8} {angles:>17} {moments:>17} {r['grf_vert_BW']:>6.2f} "
               f"{r['grf_ap_BW']:>6.2f}  {'/'.join(f'{x:.1f}' for x in ratio)}")
     print(f"reference: {rep.reference_name}; left limb; results in {work}")
-    p = provenance()
-    print(f"machine: {p['machine']['cpu']}, {p['machine']['cores']} cores; python {p['python']}; {p['versions']}")
+    print(machine_line())
     return 1 if failed else 0
 
 

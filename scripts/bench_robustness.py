@@ -18,7 +18,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from gaitkit.model.dofs import DOF_NAMES
-from gaitkit.runtime import provenance
+from gaitkit.runtime import machine_line
 from gaitkit.outputs.validation import trunk_orientation
 from gaitkit.walking.problem import FORMULATIONS, WalkingProblem, WalkingSettings
 from gaitkit.walking.solve import predict_walking
@@ -73,8 +73,7 @@ def main(argv=None) -> int:
     lean = np.array([trunk_orientation(SimpleNamespace(q=r["q"]), model)[:, 0].mean() for r in ok])
     print(f"mean trunk forward lean (thorax in the world): {lean.min():.2f} to {lean.max():.2f} deg, "
           f"spread {lean.max() - lean.min():.2f} deg")
-    p = provenance()
-    print(f"machine: {p['machine']['cpu']}, {p['machine']['cores']} cores; python {p['python']}; {p['versions']}")
+    print(machine_line())
     return 0
 
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from gaitkit.runtime import provenance
+from gaitkit.runtime import machine_line
 from gaitkit.sweep.analysis import MEASURED_RELATION, measured_step_length
 from gaitkit.sweep.grid import SweepInputError, parse_axis
 from gaitkit.sweep.summary import gait_measures
@@ -71,8 +71,7 @@ def main(argv=None) -> int:
               f"{g['pelvis_tilt_range_deg']:.1f}/{g['pelvis_list_range_deg']:.1f}/{g['pelvis_rotation_range_deg']:.1f} deg",
               flush=True)
     print(f"passed: {len(args.speeds) - failed}/{len(args.speeds)} (converged and audit passed)")
-    p = provenance()
-    print(f"machine: {p['machine']['cpu']}, {p['machine']['cores']} cores; python {p['python']}; {p['versions']}")
+    print(machine_line())
     return 1 if failed else 0
 
 

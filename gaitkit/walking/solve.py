@@ -249,9 +249,11 @@ def _phase_loop(problem, x, plan, *, solver, sqp_settings, callback, verbose, pr
                 if solver != "sqp" or phases[-1]["success"] or phases[-1]["status"] not in RESTARTABLE:
                     break
                 x = _restart_point(phases[-1], start)
+            resumed = phase == "restart" and x is phases[-1].get("last_x")
             start = x
             label = {"feasibility": "feasibility (constant objective)", "optimize": "minimise dynamic effort",
-                     "restart": "minimise dynamic effort, restarted from the best iterate"}[phase]
+                     "restart": "minimise dynamic effort, restarted from the "
+                                + ("last iterate (the run had no feasible one)" if resumed else "best iterate")}[phase]
             if prefix:
                 label = f"{prefix}: {label}"
             log.info("phase %s", label)
@@ -311,7 +313,8 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
         if not (infeasible or stopped):
             more, xc, interrupted = _phase_loop(coarse, xc, plan[len(first):], prefix="coarse", **loop)
             phases += more
-            xc = _best_phase(phases, (sqp_settings or walking_sqp_settings()).tol_feasibility)["x"]
+            if phases:
+                xc = _best_phase(phases, (sqp_settings or walking_sqp_settings()).tol_feasibility)["x"]
             stopped = interrupted or _user_stopped(phases)
         x = refine(coarse, xc, problem)
         # a coarse stage that found no feasible point has no effort phase: the fine problem, with
