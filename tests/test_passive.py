@@ -148,14 +148,14 @@ def test_the_audit_limits_the_active_torque(problems, monkeypatch):
     # a passive model with a huge moment at one knee: the audit's worst active torque is there
     big = np.zeros(len(DOF_NAMES))
     big[DOF_NAMES.index("knee_angle_r")] = -1e6
-    monkeypatch.setattr(audit, "passive_moments", lambda c, model: (big, np.zeros((big.size, big.size))))
+    monkeypatch.setattr(passive, "passive_body_torques", lambda c: (big[6:], np.zeros((big.size - 6, big.size))))
     a1 = {c["name"]: c for c in audit.audit_step(passive, x)["checks"]}
     assert a1["torque_ratio"]["where"][0] == "knee_angle_r"
     knee_max = passive.tau_max[BODY_DOF_NAMES.index("knee_angle_r")]
     # 1e6 N m dominates: within the plain audit's worst ratio of the knee's own torque
     assert abs(a1["torque_ratio"]["value"] - 1e6 / knee_max) <= a0["torque_ratio"]["value"] * 1.0001
     assert a1["torque_ratio"]["value"] > 5 * a0["torque_ratio"]["value"]
-    monkeypatch.setattr(audit, "passive_moments", lambda c, model: (np.zeros_like(big), None))
+    monkeypatch.setattr(passive, "passive_body_torques", lambda c: (np.zeros(big.size - 6), None))
     a2 = {c["name"]: c for c in audit.audit_step(passive, x)["checks"]}
     assert a2 == a0  # a zero passive model audits as the plain problem
     for name in a0:  # everything else is the same motion's

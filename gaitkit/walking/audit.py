@@ -34,7 +34,6 @@ import numpy as np
 import pinocchio as pin
 
 from gaitkit.model.dofs import BODY_DOF_NAMES
-from gaitkit.model.passive import passive_moments
 from gaitkit.walking.gait import FOOT_POINTS, _convex_hull
 from gaitkit.dynamics.two_step import two_step
 from gaitkit.dynamics.zmp import NoZMPError, cop_from_wrenches
@@ -154,10 +153,8 @@ def audit_step(problem: WalkingProblem, x: np.ndarray, n_samples: int = 201) -> 
         except NoZMPError:  # the paper's split needs a ZMP: the ground would have to pull here
             keep("foot_pulling", -math.inf, ["no ZMP (free fall)", float(tk)], lower=True)
             continue
-        active = r.tau[problem.body_v]
-        if problem.passive:  # the limits are the muscles' strength: on the active part
-            active = active - passive_moments(coords[k], problem.settings.passive_moments)[0][6:]
-        ratio = np.abs(active) / tmax
+        # the limits are the muscles' strength: on the active part
+        ratio = np.abs(r.tau[problem.body_v] - problem.passive_body_torques(coords[k])[0]) / tmax
         i = int(np.argmax(ratio))
         keep("torque_ratio", ratio[i], [BODY_DOF_NAMES[i], float(tk)])
         pin.forwardKinematics(model, kd, q[k], v[k])

@@ -6,7 +6,6 @@ import numpy as np
 import pinocchio as pin
 
 from gaitkit.model.dofs import DOF_NAMES
-from gaitkit.model.passive import passive_moments
 from gaitkit.dynamics.two_step import two_step
 from .problem import WalkingProblem
 
@@ -47,8 +46,7 @@ def sample_trajectory(problem: WalkingProblem, x: np.ndarray, n_samples: int = 1
                      derivatives=False, foot_lines=problem.foot_lines.get(mode.name),
                      zmp_required=not problem.physical)
         tau[k], zmp[k] = r.tau, r.zmp
-        if problem.passive:
-            tau_passive[k, problem.body_v] = passive_moments(c[k], problem.settings.passive_moments)[0][6:]
+        tau_passive[k, problem.body_v] = problem.passive_body_torques(c[k])[0]
         for row, fid in enumerate(r.frame_ids):
             if fid < 0:
                 continue

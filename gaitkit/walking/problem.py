@@ -409,6 +409,13 @@ class WalkingProblem:
         self.nan_on_free_fall = True
         self._ensure_layout()  # fixes the constraint rows (c_lower, c_upper, labels)
 
+    def passive_body_torques(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The passive moments of the body DOFs (49,) in coordinate order (N m, zero without a
+        passive-moment model) at the coordinates ``c`` (55,), and their Jacobian d/dc (49, 55);
+        the active torque is the net one less these (:mod:`gaitkit.model.passive`)."""
+        tau, jac = passive_moments(c, self.settings.passive_moments)
+        return tau[6:], jac[6:]
+
     def dynamics_mode(self, t: float):
         """The contact mode whose support carries the ground wrench at time t: the gait's, except
         that in the physical formulation t = T is still the single support that ends there (up
@@ -545,8 +552,8 @@ class WalkingProblem:
             tau_b = r.tau[self.body_v]
             if self.passive:
                 # effort and limits on the active part: tau - tau_passive(c) (joint angles only)
-                tp, dtp = passive_moments(c[k], self.settings.passive_moments)
-                tau_b = tau_b - tp[6:]
+                tp, dtp = self.passive_body_torques(c[k])
+                tau_b = tau_b - tp
             # one chain rule for the node's dynamic rows (torques, ground wrench, ZMP): the per-call
             # overhead of _node_jacobian, not its arithmetic, dominated the evaluation
             bv, nb = self.body_v, self.body_v.size
@@ -555,7 +562,7 @@ class WalkingProblem:
                 (r.dtau_da, r.dwrench_da, r.dzmp_da))))
             jt, wj, zj = dyn[:nb], dyn[nb:nb + 6], dyn[nb + 6:nb + 8]
             if self.passive:
-                jt = jt - (dtp[6:, None, :] * self.B0[k][None, :, None]).reshape(nb, -1)
+                jt = jt - (dtp[:, None, :] * self.B0[k][None, :, None]).reshape(nb, -1)
             fz_jac = wj[2:3]
             # rows scaled by |tau|max: the limit is [-1, 1] and the tolerance relative to the strength
             blocks.append(Block("torque", tau_b / tmax, jt / tmax[:, None], -np.ones_like(tmax), np.ones_like(tmax),

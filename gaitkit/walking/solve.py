@@ -245,11 +245,11 @@ def _phase_loop(problem, x, plan, *, solver, sqp_settings, callback, verbose, pr
     start = x
     try:
         for phase in plan:
+            resumed = False
             if phase == "restart":
                 if solver != "sqp" or phases[-1]["success"] or phases[-1]["status"] not in RESTARTABLE:
                     break
-                x = _restart_point(phases[-1], start)
-            resumed = phase == "restart" and x is phases[-1].get("last_x")
+                x, resumed = _restart_point(phases[-1], start)
             start = x
             label = {"feasibility": "feasibility (constant objective)", "optimize": "minimise dynamic effort",
                      "restart": "minimise dynamic effort, restarted from the "
@@ -271,16 +271,17 @@ def _phase_loop(problem, x, plan, *, solver, sqp_settings, callback, verbose, pr
     return phases, x, interrupted
 
 
-def _restart_point(previous: dict, start: np.ndarray) -> np.ndarray:
-    """Where a restart begins: the previous run's best iterate, or its last iterate when the
-    best is the run's own start (no iterate came back within the feasibility tolerance).  The
-    solve is deterministic, so a restart from the same start retraces the same path: a 40 lb
-    backpack solve ran its effort phase and six restarts from one feasible start, 700 iterations
-    each ending at an objective of 0.77 (violation 0.035) and each reporting the start (2.62)."""
+def _restart_point(previous: dict, start: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Where a restart begins, and whether it resumes a run: the previous run's best iterate, or
+    its last iterate when the best is the run's own start (no iterate came back within the
+    feasibility tolerance; then ``True``).  The solve is deterministic, so a restart from the
+    same start retraces the same path: a 40 lb backpack solve ran its effort phase and six
+    restarts from one feasible start, 100 iterations each (700 in all), each ending at an
+    objective of 0.77 (violation 0.035) and each reporting the start (2.62)."""
     x = previous["x"]
     if np.array_equal(x, start) and previous.get("last_x") is not None:
-        return previous["last_x"]
-    return x
+        return previous["last_x"], True
+    return x, False
 
 
 def _best_phase(phases: list[dict], tol: float) -> dict:
@@ -303,6 +304,7 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
     """One solve (feasibility phase, effort phase, restarts) from ``x0``; with ``coarse``, ``x0``
     is the coarse problem's start and its solution starts the fine effort phase."""
     loop = dict(solver=solver, sqp_settings=sqp_settings, callback=callback, verbose=verbose)
+    tol = (sqp_settings or walking_sqp_settings()).tol_feasibility
     plan = (["feasibility"] if feasibility_first else []) + ["optimize"] + ["restart"] * restarts
     phases, x, interrupted = [], x0, False
     if coarse is not None:
@@ -314,7 +316,7 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
             more, xc, interrupted = _phase_loop(coarse, xc, plan[len(first):], prefix="coarse", **loop)
             phases += more
             if phases:
-                xc = _best_phase(phases, (sqp_settings or walking_sqp_settings()).tol_feasibility)["x"]
+                xc = _best_phase(phases, tol)["x"]
             stopped = interrupted or _user_stopped(phases)
         x = refine(coarse, xc, problem)
         # a coarse stage that found no feasible point has no effort phase: the fine problem, with
@@ -330,7 +332,7 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
             plan = []
     more, x, stop = _phase_loop(problem, x, plan, **loop)
     if more:
-        x = _best_phase(more, (sqp_settings or walking_sqp_settings()).tol_feasibility)["x"]
+        x = _best_phase(more, tol)["x"]
     phases += more
     interrupted = interrupted or stop
     last = phases[-1] if phases else {"status": "interrupted", "message": "interrupted before the first iterate",
