@@ -154,6 +154,80 @@ def test_audit_flags_feet_that_slide_and_refuses_a_coarse_grid():
         audit_step(problem, x, n_samples=50)
 
 
+def test_the_striking_foot_lands_unloaded_on_a_grid_refined_at_the_events():
+    from gaitkit.walking.problem import EVENT_NODES
+
+    gait = GaitParameters()
+    problem = WalkingProblem(gait, WalkingSettings())
+    assert problem.loads_at_strike and problem.accel_symmetry
+    labels = problem.constraint_labels
+    rows = {lab.rsplit(":", 1)[1]: i for i, lab in enumerate(labels) if lab.startswith("foot_load@0:")}
+    rear, front = problem.gait.mode_at(0.0).support
+    # heel strike: the front foot's load is pinned at zero, the rear foot's only kept >= 0
+    assert problem.c_lower[rows[front]] == problem.c_upper[rows[front]] == 0.0
+    assert problem.c_lower[rows[rear]] == 0.0 and problem.c_upper[rows[rear]] == np.inf
+    # the ground force continuous across heel strike: three equality rows
+    sym = [i for i, lab in enumerate(labels) if lab.startswith("grf_symmetry:")]
+    assert len(sym) == 3 and np.all(problem.c_lower[sym] == problem.c_upper[sym])
+    # EVENT_NODES more nodes, equally spaced, after heel strike and before foot flat; the others
+    # four per knot interval
+    t = problem.t_nodes
+    k_ff = int(np.argmin(np.abs(t - gait.t_foot_flat)))
+    assert problem.unloading[k_ff] and np.isclose(t[k_ff], gait.t_foot_flat)
+    first = np.diff(t[:EVENT_NODES + 2])
+    before_ff = np.diff(t[k_ff - EVENT_NODES - 1:k_ff + 1])
+    for gaps in (first, before_ff):
+        np.testing.assert_allclose(gaps, gaps[0], rtol=1e-9)
+    intervals = np.unique(problem.basis.knots).size - 1
+    assert t.size == intervals * 4 + 1 + 2 * EVENT_NODES
+    # one spline piece per phase (m = 6, the coarse stage): neither the pin nor the extra nodes
+    six = WalkingProblem(gait, WalkingSettings(control_points=6))
+    assert not six.loads_at_strike
+    assert six.t_nodes.size == (np.unique(six.basis.knots).size - 1) * 4 + 1
+    six.evaluate(six.initial_guess())
+    assert not any(lab.startswith("grf_symmetry") for lab in six.constraint_labels)
+    paper = WalkingProblem(gait, WalkingSettings(formulation="paper"))
+    assert not paper.loads_at_strike
+
+
+def test_the_audit_measures_each_feet_load_jump_at_the_contact_events():
+    """The check against the loads computed here from the two-step dynamics at the events."""
+    from gaitkit.walking.audit import LIMITS, event_load_jump
+
+    gait = GaitParameters()
+    problem = WalkingProblem(gait, WalkingSettings(control_points=6, nodes_per_interval=2))
+    rng = np.random.default_rng(5)
+    x = np.clip(problem.initial_guess() + 0.02 * rng.standard_normal(problem.n), problem.x_lower, problem.x_upper)
+    T, t_ff = gait.duration, gait.t_foot_flat
+    P = problem.control_points(x)
+
+    def feet(t, mode):
+        B0, B1, B2 = problem.basis.matrices(np.array([t]))
+        q, v, a = problem.cmap.to_pinocchio(B0 @ P, B1 @ P, B2 @ P)
+        r = two_step(problem.model, problem.data, q[0], v[0], a[0], mode=mode.support, loads=problem.loads,
+                     foot_lines=problem.foot_lines.get(mode.name), zmp_required=False)
+        if len(mode.support) == 1:
+            return {mode.support[0][-1]: r.wrench[2] / problem.body_weight}
+        return {c[-1]: r.grf[i][2] / problem.body_weight for i, c in enumerate(mode.support)}
+
+    ds = problem.gait.mode_at(0.0)
+    rear, front = (c[-1] for c in ds.support)
+    at0 = feet(0.0, ds)
+    end = feet(T, problem.gait.mode_at(T - 1e-9 * T))          # single support on the front foot's ...
+    (stance_end, total_end), = end.items()
+    assert stance_end == front                                   # ... mirror image: the rear foot at 0+
+    ff_ds = feet(t_ff, problem.gait.mode_at(t_ff - 1e-9 * T))
+    ff_ss = feet(t_ff, problem.gait.mode_at(t_ff + 1e-9 * T))
+    expected = max(abs(at0[front]), abs(at0[rear] - total_end), abs(ff_ds[rear]),
+                   abs(ff_ds[front] - ff_ss[front]))
+    value, where = event_load_jump(problem, x)
+    assert value == pytest.approx(expected, rel=1e-9)
+    assert value > LIMITS["foot_load_jump"]  # a perturbed start: its loads jump by far more
+    audit = audit_step(problem, x)
+    check = next(c for c in audit["checks"] if c["name"] == "foot_load_jump")
+    assert check["value"] == pytest.approx(value) and not check["passed"] and "foot_load_jump" in audit["failed"]
+
+
 def test_physical_formulation_places_knots_and_nodes_at_the_events():
     gait = GaitParameters()
     problem = WalkingProblem(gait, WalkingSettings(control_points=8))

@@ -60,12 +60,17 @@ def test_support_polygons_contain_their_contact_points():
 
 
 SMALL = {"paper": WalkingSettings(formulation="paper", control_points=5, nodes_per_interval=2),
-         "physical": WalkingSettings(formulation="physical", control_points=6, nodes_per_interval=2)}
+         "physical": WalkingSettings(formulation="physical", control_points=6, nodes_per_interval=2),
+         # two spline pieces per contact phase: accelerations and ground force symmetric, the
+         # striking foot unloaded, extra nodes at the events
+         "physical_c2": WalkingSettings(formulation="physical", control_points=9, nodes_per_interval=2)}
 
 
 @pytest.fixture(scope="module", params=list(SMALL))
 def small_problem(request):
-    return WalkingProblem(GaitParameters(), SMALL[request.param])
+    problem = WalkingProblem(GaitParameters(), SMALL[request.param])
+    problem.small_key = request.param
+    return problem
 
 
 @pytest.fixture(scope="module")
@@ -77,9 +82,13 @@ def trial_point(small_problem):
 
 
 BLOCKS = ["torque", "zmp", "contact", "clearance", "arm_leg", "self_avoidance", "placement", "vertical_grf",
-          "symmetry_q", "symmetry_v", "knee_mid_swing", "balance", "foot_load", "foot_cop", "friction"]
-ONLY = {"zmp": "paper", "placement": "paper", "balance": "physical", "foot_load": "physical",
-        "foot_cop": "physical", "friction": "physical"}
+          "symmetry_q", "symmetry_v", "knee_mid_swing", "balance", "foot_load", "foot_cop", "friction",
+          "symmetry_a", "grf_symmetry"]
+PHYSICAL = ("physical", "physical_c2")
+#: the SMALL problems that have a block's rows (all of them where not named)
+ONLY = {"zmp": ("paper",), "placement": ("paper",), "balance": PHYSICAL, "foot_load": PHYSICAL,
+        "foot_cop": PHYSICAL, "friction": PHYSICAL, "symmetry_a": ("physical_c2",),
+        "grf_symmetry": ("physical_c2",)}
 
 
 @pytest.fixture(scope="module")
@@ -98,8 +107,8 @@ def fd_jacobian(small_problem, trial_point):
 @pytest.mark.parametrize("block", BLOCKS)
 def test_constraint_jacobian_matches_finite_differences(small_problem, trial_point, fd_jacobian, block):
     p, x = small_problem, trial_point
-    if ONLY.get(block, p.settings.formulation) != p.settings.formulation:
-        pytest.skip(f"{block} rows belong to the {ONLY[block]} formulation")
+    if p.small_key not in ONLY.get(block, SMALL):
+        pytest.skip(f"{block} rows belong to the problems {ONLY[block]}")
     ev = p.evaluate(x)
     rows = np.array([i for i, lab in enumerate(p.constraint_labels) if lab.split("@")[0].split(":")[0] == block])
     assert rows.size > 0

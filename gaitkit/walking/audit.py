@@ -19,7 +19,16 @@ check                         quantity                                          
 ``cop_outside_sole``          each loaded foot's COP outside its own sole polygon         5 mm
 ``foot_pulling``              least vertical force of a foot in contact (body weights)    >= 0
 ``friction_required``         max ``|F_t| / F_z`` of a foot carrying load                 0.5
+``foot_load_jump``            largest jump of a foot's vertical force at a contact        0.1 BW
+                              event: heel strike (the stride wraps by the symmetry
+                              conditions) and foot flat
 ============================  =========================================================  =========
+
+A foot's force cannot jump in a model without impacts: at heel strike the striking foot's
+load starts from zero and the rear foot goes on carrying what it carried just before, at foot
+flat the lifting rear foot is unloaded.  The 0.1 BW limit is assumed.  The physical formulation
+imposes these conditions at its nodes (to 1e-3 BW); the paper's formulation does not, and
+neither did the physical one before (its front foot took 1.14 BW at the instant of heel strike).
 
 The step's mirror image (the second half of the stride) has the same figures by the symmetry
 conditions (33), so the step is audited.  Contact times are those of the gait model (Table II),
@@ -50,9 +59,11 @@ LIMITS = {
     "cop_outside_sole": 0.005,
     "foot_pulling": 0.0,
     "friction_required": MU_FRICTION,
+    "foot_load_jump": 0.1,
 }
 UNITS = {"zmp_outside_support": "m", "torque_ratio": "", "contact_height": "m", "contact_slip_speed": "m/s",
-         "contact_slip_total": "m", "cop_outside_sole": "m", "foot_pulling": "BW", "friction_required": ""}
+         "contact_slip_total": "m", "cop_outside_sole": "m", "foot_pulling": "BW", "friction_required": "",
+         "foot_load_jump": "BW"}
 #: a foot is taken as loaded (COP and friction defined) above this vertical force (body weights)
 LOADED_BW = 0.01
 #: tolerance of the ``foot_pulling`` check, body weights: numerically zero (0.08 N for 80 kg), ten
@@ -197,6 +208,8 @@ def audit_step(problem: WalkingProblem, x: np.ndarray, n_samples: int = 201) -> 
                 sole = _polygon([pos[c] for c in dyn.contacts if c[-1] == side], half)
                 keep("cop_outside_sole", distance_outside(cop, sole), [f"foot_{side}", float(tk)])
                 keep("friction_required", float(np.hypot(w[0], w[1])) / fz, [f"foot_{side}", float(tk)])
+    jump, where = event_load_jump(problem, x)
+    keep("foot_load_jump", jump, where)
     checks = []
     for name, limit in LIMITS.items():
         value, where = worst[name]
@@ -207,6 +220,47 @@ def audit_step(problem: WalkingProblem, x: np.ndarray, n_samples: int = 201) -> 
                        "where": where})
     failed = [c["name"] for c in checks if not c["passed"]]
     return {"samples": int(n_samples), "passed": not failed, "failed": failed, "checks": checks}
+
+
+def _foot_loads(problem: WalkingProblem, x: np.ndarray, t: float, mode) -> dict:
+    """Vertical force (body weights) of each foot of ``mode.support`` at ``t``, carrying the
+    ground wrench as ``mode`` splits it: ``{side: Fz}``."""
+    B0, B1, B2 = problem.basis.matrices(np.array([t]))
+    P = problem.control_points(x)
+    q, v, a = problem.cmap.to_pinocchio(B0 @ P, B1 @ P, B2 @ P)
+    r = two_step(problem.model, problem.data, q[0], v[0], a[0], mode=mode.support, loads=problem.loads,
+                 derivatives=False, foot_lines=problem.foot_lines.get(mode.name), zmp_required=not problem.physical)
+    bw = problem.body_weight
+    if len(mode.support) == 1:
+        return {mode.support[0][-1]: float(r.wrench[2]) / bw}
+    return {c[-1]: float(r.grf[i][2]) / bw for i, c in enumerate(mode.support)}
+
+
+def event_load_jump(problem: WalkingProblem, x: np.ndarray) -> tuple[float, list]:
+    """The largest jump of a foot's vertical force (body weights) at the step's contact events,
+    and ``[foot and event, time]``.
+
+    Heel strike: each foot's force just after it (t = 0, double support) against just before it
+    (t = T on the mirrored step: the rear foot was the stance foot and carried the whole wrench,
+    the striking foot nothing).  Foot flat: the rear foot's force at the end of double support
+    against zero, the front foot's against the single-support wrench.  A foot without a finite
+    ZMP split (the paper's formulation in free fall) counts as an infinite jump."""
+    T = problem.gait_params.duration
+    t_ff = problem.gait_params.t_foot_flat
+    mirror = {"l": "r", "r": "l"}
+    try:
+        after = _foot_loads(problem, x, 0.0, problem.gait.mode_at(0.0))
+        before_end = _foot_loads(problem, x, T, problem.dynamics_mode(T))
+        ds_end = _foot_loads(problem, x, t_ff, problem.gait.mode_at(t_ff - 1e-9 * T))
+        ss_start = _foot_loads(problem, x, t_ff, problem.dynamics_mode(t_ff))
+    except NoZMPError:
+        return math.inf, ["no ZMP (free fall) at an event", 0.0]
+    before = {mirror[side]: fz for side, fz in before_end.items()}  # the step's end, mirrored onto its start
+    jumps = [(abs(fz - before.get(side, 0.0)), [f"foot_{side}, heel strike", 0.0]) for side, fz in after.items()]
+    jumps += [(abs(fz - ss_start.get(side, 0.0)), [f"foot_{side}, foot flat", float(t_ff)])
+              for side, fz in ds_end.items()]
+    value, where = max(jumps, key=lambda j: j[0])
+    return float(value), where
 
 
 def format_audit(audit: dict) -> str:

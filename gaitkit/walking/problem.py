@@ -11,7 +11,9 @@ not only at the nodes (slightly conservative).
 
 Two formulations (:class:`WalkingSettings`, ``formulation``): ``physical`` (the default: knots
 at the gait events, stance held at the knots, per-foot ground wrenches, balance and friction on
-moments, pelvis accelerations symmetric; ``docs/physical_formulation.md``) and ``paper``, the
+moments, pelvis accelerations symmetric; with two spline pieces per contact phase the striking
+foot lands unloaded and the ground force is continuous across heel strike, on a grid refined at
+those events; ``docs/physical_formulation.md``) and ``paper``, the
 published one described in the rest of this docstring.
 
 Time-dependent constraints are imposed on a uniform grid of ``n_nodes`` points including t = 0
@@ -84,6 +86,12 @@ MU_FRICTION = 0.5
 #: in body weights the rows could end 1e-3 BW below zero at an active load row (the rear foot
 #: at heel strike) and fail the audit while the solve converged.
 LOAD_ROW_SCALE = 100.0
+#: Extra nodes in each knot interval next to a node where a foot's load is pinned at zero (the
+#: striking foot at heel strike, the rear foot at foot flat), equally spaced.  A load pinned at
+#: zero at a node, with ``Fz >= 0`` only at the next node 12.5 ms away, let the load dip below
+#: zero in between (measured: -1.75e-4 BW at t = 0.098 s before the foot-flat node, failing the
+#: audit's foot_pulling check); three extra nodes (3 ms apart) hold it on the audit's grid.
+EVENT_NODES = 3
 #: Smoothing scale of the vertical force in the per-foot share of the horizontal force, body
 #: weights (:class:`gaitkit.dynamics.grf.FootLines`): negligible at the loads of walking (the share
 #: differs from Fz_B / Fz by < 3e-5 at Fz >= 1 BW) and positive at any trial point.
@@ -339,6 +347,16 @@ class WalkingProblem:
         self.accel_symmetry = self.physical and min(self.pieces_per_phase) >= 2
         self.t_nodes = np.concatenate([np.linspace(a, b, s.nodes_per_interval + 1)[:-1]
                                        for a, b in zip(breaks[:-1], breaks[1:])] + [breaks[-1:]])
+        #: physical formulation with accelerations symmetric: the striking foot lands unloaded.
+        #: Each foot's force is continuous across heel strike: just before it the rear foot
+        #: (the stance foot of the previous step) carries the whole ground force, made continuous
+        #: by the ``grf_symmetry`` rows, so the front foot's load starts at zero at t = 0.
+        #: Without it the front foot took 1.14 BW at the instant of heel strike while the rear
+        #: foot dropped from 1.0 to 0.07 BW (``docs/physical_formulation.md``, "The striking
+        #: foot lands unloaded")
+        self.loads_at_strike = self.accel_symmetry
+        if self.loads_at_strike:
+            self.t_nodes = self._event_refined(self.t_nodes)
         n_nodes = self.t_nodes.size
         self.B0, self.B1, self.B2 = self.basis.matrices(self.t_nodes)
         self.modes = [self.gait.mode_at(t) for t in self.t_nodes]
@@ -538,6 +556,7 @@ class WalkingProblem:
         res_rows, res_jac = [], []
         node_out = {"tau": [], "zmp": [], "grf": [], "weights": [], "frame_ids": [], "joint_ids": [], "wrench": []}
         tmax = self.tau_max
+        ends = {}  # the ground force and its Jacobian at the step's ends (loads_at_strike)
         for k in range(len(self.t_nodes)):
             mode = self.balance_modes[k]
             try:
@@ -575,6 +594,8 @@ class WalkingProblem:
             res_jac.append((sw / tmax)[:, None] * jt)
             if self.physical:
                 blocks += self._balance_blocks(k, r.wrench, wj)
+                if self.loads_at_strike and k in (0, len(self.t_nodes) - 1):
+                    ends[k] = (r.wrench[:3].copy(), wj[:3].copy())
             else:
                 # ZMP in the support polygon (30)
                 G, h = polygon_halfplanes(gp.support_polygon(mode))
@@ -674,6 +695,16 @@ class WalkingProblem:
         xf = self.full_x(x)
         for b in self._static:
             b.value = b.jac @ xf
+        if ends:
+            # the ground force is continuous across heel strike: F(T) = S F(0) (the lateral
+            # component flips), body weights.  With the striking foot unloaded at t = 0 the rear
+            # foot then carries at 0+ what it carried at T- (the pelvis accelerations alone left
+            # a 0.37 BW jump of the total vertical force at 1.6 m/s: the legs' accelerations)
+            (f0, j0), (fT, jT) = ends[0], ends[len(self.t_nodes) - 1]
+            flip = np.array([1.0, -1.0, 1.0])
+            blocks.append(Block("grf_symmetry", (fT - flip * f0) / self.body_weight,
+                                (jT - flip[:, None] * j0) / self.body_weight, np.zeros(3), np.zeros(3),
+                                [f"grf_symmetry:{w}" for w in ("fx", "fy", "fz")]))
         blocks = blocks + self._static
         if self._layout is None:
             self._layout = [(b.name, b.labels) for b in blocks]
@@ -690,6 +721,17 @@ class WalkingProblem:
                         nodes={k: np.array(v_) for k, v_ in node_out.items()})
         self._cache = ev
         return ev
+
+    def _event_refined(self, t_nodes: np.ndarray) -> np.ndarray:
+        """``t_nodes`` with :data:`EVENT_NODES` more in the interval after heel strike and in the
+        one before foot flat (the nodes where a foot's load is pinned at zero)."""
+        T = self.gait_params.duration
+        k_ff = int(np.argmin(np.abs(t_nodes - self.gait_params.t_foot_flat)))
+        frac = np.arange(1, EVENT_NODES + 1) / (EVENT_NODES + 1)
+        extra = [t_nodes[0] + (t_nodes[1] - t_nodes[0]) * frac]
+        if 0 < k_ff < t_nodes.size - 1 and abs(t_nodes[k_ff] - self.gait_params.t_foot_flat) <= 1e-9 * T:
+            extra.append(t_nodes[k_ff - 1] + (t_nodes[k_ff] - t_nodes[k_ff - 1]) * frac)
+        return np.unique(np.concatenate([t_nodes] + extra))
 
     def _balance_rows(self, k: int) -> list[tuple]:
         """The balance rows of the physical formulation at node k as linear maps on the ground
@@ -711,7 +753,8 @@ class WalkingProblem:
                      [f"balance@{k}:{mode.name}:edge{i}" for i in range(len(h))])]
         fz_a, fz_b, lat = self.foot_lines[mode.name].load_rows()
         half = self.skeleton.foot_width / 2 * np.eye(6)[2]
-        load_upper = np.array([0.0 if self.unloading[k] else np.inf, np.inf])
+        load_upper = np.array([0.0 if self.unloading[k] else np.inf,
+                               0.0 if (k == 0 and self.loads_at_strike) else np.inf])
         return [("foot_load", LOAD_ROW_SCALE * np.stack((fz_a, fz_b)), np.zeros(2), load_upper,
                  [f"foot_load@{k}:{mode.name}:{c}" for c in mode.support]),
                 ("foot_cop", np.stack((lat - half, -lat - half)), np.full(2, -np.inf), np.zeros(2),
