@@ -119,6 +119,21 @@ class ReferenceCycle:
     meta: dict = field(default_factory=dict)
 
 
+
+def _loads_at_strike(summary: dict) -> bool:
+    """Whether a physical-formulation result was solved with the heel-strike conditions (two
+    spline pieces per contact phase: the striking foot unloaded, the ground force continuous)."""
+    from gaitkit.walking.gait import GaitParameters
+    from gaitkit.walking.problem import WalkingSettings, pieces_per_phase
+
+    inputs = summary.get("inputs", {})
+    try:
+        settings = WalkingSettings(**inputs.get("settings", {}))
+        gait = GaitParameters(**inputs.get("gait", {}))
+    except (TypeError, ValueError):
+        return False
+    return min(pieces_per_phase(settings, gait)) >= 2
+
 def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
     with open(path, newline="") as fh:
         rows = list(csv.reader(fh))
@@ -517,9 +532,16 @@ def validate_result(directory, reference=None, *, lowpass_hz: float | None = Non
                      "(rad or m) at each heel strike of the stride")
     formulation = summary.get("inputs", {}).get("settings", {}).get("formulation", "paper")
     if formulation == "physical":
-        notes.append("the predicted GRF are per foot, each foot's centre of pressure on its own contact line in "
-                     "double support; only the pelvis translations' accelerations are symmetric across heel "
-                     "strike, so torques and the GRF's other components may still jump there")
+        if _loads_at_strike(summary):
+            notes.append("the predicted GRF are per foot, each foot's centre of pressure on its own contact line "
+                         "in double support; the ground force is continuous across heel strike and the striking "
+                         "foot lands unloaded; of the accelerations only the pelvis translations' are symmetric "
+                         "there, so the joint torques may still jump")
+        else:
+            notes.append("the predicted GRF are per foot, each foot's centre of pressure on its own contact line "
+                         "in double support; with one spline piece per contact phase neither the accelerations "
+                         "nor the ground force are made continuous across heel strike, so torques and GRF may "
+                         "jump there")
     else:
         notes.append("the predicted GRF are the paper's linear split of one resultant at the ZMP (Eqs. 21-24); "
                      "accelerations, torques and GRF jump at heel strike (Eq. 33 constrains only c and c')")
