@@ -87,7 +87,8 @@ def audit_risks(settings: WalkingSettings, gait: GaitParameters) -> list[str]:
     if min(pieces) < 2:
         risks.append(f"control_points={s.control_points} gives a contact phase a single spline piece (pieces per "
                      f"phase {pieces}): a stance foot then lifts or slides beyond the audit's limits between knots, "
-                     "and accelerations are not made symmetric at heel strike; 9 gives every phase two")
+                     "and neither the accelerations nor the ground force are made continuous at heel strike (the "
+                     "feet's loads jump there); 9 gives every phase two")
     if s.nodes_per_interval < 3 or (s.nodes_per_interval == 3 and gait.speed > 1.4):
         risks.append(f"nodes_per_interval={s.nodes_per_interval}: balance and torques between the nodes are not "
                      f"expected to hold at {gait.speed:g} m/s (3 measured to pass from 0.8 to 1.4 m/s, not at 1.6; "
