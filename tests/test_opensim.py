@@ -425,6 +425,22 @@ def test_c3d_without_ezc3d_names_the_package(fresh, capsys, monkeypatch):
     assert err.count("\n") == 1 and "gaitkit[c3d]" in err and "Traceback" not in err
 
 
+def test_a_load_held_at_zero_to_the_solvers_tolerance_is_unloaded_not_pulling():
+    """A load pinned at zero (the striking foot at heel strike) ends within ~7 mN of zero on either
+    side; it is written as unloaded. A real pull (1 N) still has no centre of pressure."""
+    from gaitkit.outputs.export import FZ_UNLOADED, center_of_pressure
+
+    w = np.zeros((3, 6))
+    w[:, 2] = [-3.5e-3, 700.0, 5e-3]
+    w[1, 3:5] = [0.1 * 700.0, -0.2 * 700.0]  # COP at (0.2, 0.1)
+    cop, free, loaded = center_of_pressure(w)
+    assert loaded.tolist() == [False, True, False] and np.allclose(cop[1, :2], [0.2, 0.1])
+    assert np.all(free[[0, 2]] == 0.0) and FZ_UNLOADED > 7e-3
+    w[0, 2] = -1.0
+    with pytest.raises(ValueError, match="pulls the foot"):
+        center_of_pressure(w)
+
+
 def test_a_failing_export_writes_nothing(fresh):
     """Everything is computed before the first file is written: a foot the ground would pull (no
     centre of pressure) stops the export with nothing left behind."""

@@ -126,8 +126,11 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 FORMATS = ("mot", "csv", "osim", "trc", "rajagopal", "c3d")
-#: A foot carrying at most this vertical force (N) is written as unloaded.
-FZ_UNLOADED = 1e-3
+#: A foot carrying at most this vertical force (N) is written as unloaded, and one pulled by less
+#: is taken as unloaded too: a load pinned at zero (the striking foot at heel strike, the rear foot
+#: at foot flat) is solved to 1e-5 body weights, about 7 mN either side of zero at 75 kg
+#: (measured: -3.5 mN at heel strike); the audit's pulling tolerance is 1e-4 BW.
+FZ_UNLOADED = 0.1
 #: Significant digits of every written number.
 PRECISION = 10
 COORDINATES_MOT = "stride_coordinates.mot"
