@@ -143,7 +143,9 @@ def main(argv=None) -> int:
             ap.error(f"--only replaces sections of an existing file; {args.out} does not exist")
         previous = Path(args.out).read_text()
         args.skip = sorted(names - set(args.only))
-    skip = set(args.skip) | ({"validate", "opensim"} if "walk" in args.skip else set())
+    # validate and opensim read the walk's result: skipped with it unless --work already holds one
+    walked = (work / "walk" / "result.json").is_file()
+    skip = set(args.skip) | ({"validate", "opensim"} if "walk" in args.skip and not walked else set())
     for name, title, cmd, prefixes in _benches(work):
         if name in skip:
             continue
