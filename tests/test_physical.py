@@ -159,7 +159,7 @@ def test_the_striking_foot_lands_unloaded_on_a_grid_refined_at_the_events():
 
     gait = GaitParameters()
     problem = WalkingProblem(gait, WalkingSettings())
-    assert problem.loads_at_strike and problem.accel_symmetry
+    assert problem.heel_strike_conditions
     labels = problem.constraint_labels
     rows = {lab.rsplit(":", 1)[1]: i for i, lab in enumerate(labels) if lab.startswith("foot_load@0:")}
     rear, front = problem.gait.mode_at(0.0).support
@@ -182,12 +182,12 @@ def test_the_striking_foot_lands_unloaded_on_a_grid_refined_at_the_events():
     assert t.size == intervals * 4 + 1 + 2 * EVENT_NODES
     # one spline piece per phase (m = 6, the coarse stage): neither the pin nor the extra nodes
     six = WalkingProblem(gait, WalkingSettings(control_points=6))
-    assert not six.loads_at_strike
+    assert not six.heel_strike_conditions
     assert six.t_nodes.size == (np.unique(six.basis.knots).size - 1) * 4 + 1
     six.evaluate(six.initial_guess())
     assert not any(lab.startswith("grf_symmetry") for lab in six.constraint_labels)
     paper = WalkingProblem(gait, WalkingSettings(formulation="paper"))
-    assert not paper.loads_at_strike
+    assert not paper.heel_strike_conditions
 
 
 def test_the_audit_measures_each_feet_load_jump_at_the_contact_events():
@@ -372,8 +372,8 @@ def test_pelvis_accelerations_are_symmetric_across_heel_strike_rows():
     from gaitkit.model.mirror import mirror_matrix
 
     problem = WalkingProblem(settings=WalkingSettings())
-    assert problem.pieces_per_phase == [2, 2, 2] and problem.accel_symmetry
-    assert not WalkingProblem(settings=WalkingSettings(control_points=6)).accel_symmetry  # one piece per phase
+    assert problem.pieces_per_phase == [2, 2, 2] and problem.heel_strike_conditions
+    assert not WalkingProblem(settings=WalkingSettings(control_points=6)).heel_strike_conditions  # one piece per phase
     rows = [i for i, lab in enumerate(problem.constraint_labels) if lab.startswith("symmetry_a:")]
     names = [problem.constraint_labels[i].split(":")[1] for i in rows]
     assert names == ["pelvis_tx", "pelvis_ty", "pelvis_tz"]

@@ -270,13 +270,13 @@ def test_lowpass_keeps_the_mean_force(converged_dir, report):
 
 
 def test_the_heel_strike_note_follows_the_problem_the_result_was_solved_on():
-    from gaitkit.outputs.validation import _loads_at_strike
+    from gaitkit.outputs.validation import _heel_strike_conditions
     from gaitkit.walking.gait import GaitParameters
     from gaitkit.walking.problem import WalkingProblem, WalkingSettings
 
     for settings in ({}, {"control_points": 6}):
         summary = {"inputs": {"settings": settings, "gait": {}}}
         problem = WalkingProblem(GaitParameters(), WalkingSettings(**settings))
-        assert _loads_at_strike(summary) == problem.loads_at_strike
-    assert _loads_at_strike({"inputs": {"settings": {}, "gait": {}}})
-    assert not _loads_at_strike({"inputs": {"settings": {"no_such_setting": 1}, "gait": {}}})
+        assert _heel_strike_conditions(summary) == problem.heel_strike_conditions
+    assert _heel_strike_conditions({"inputs": {"settings": {}, "gait": {}}})
+    assert not _heel_strike_conditions({"inputs": {"settings": {"no_such_setting": 1}, "gait": {}}})

@@ -119,20 +119,19 @@ class ReferenceCycle:
     meta: dict = field(default_factory=dict)
 
 
-
-def _loads_at_strike(summary: dict) -> bool:
-    """Whether a physical-formulation result was solved with the heel-strike conditions (two
-    spline pieces per contact phase: the striking foot unloaded, the ground force continuous)."""
+def _heel_strike_conditions(summary: dict) -> bool:
+    """Whether a result was solved with the heel-strike conditions
+    (:func:`gaitkit.walking.problem.heel_strike_conditions`); False for unreadable inputs."""
     from gaitkit.walking.gait import GaitParameters
-    from gaitkit.walking.problem import WalkingSettings, pieces_per_phase
+    from gaitkit.walking.problem import WalkingSettings, heel_strike_conditions
 
     inputs = summary.get("inputs", {})
     try:
-        settings = WalkingSettings(**inputs.get("settings", {}))
-        gait = GaitParameters(**inputs.get("gait", {}))
+        return heel_strike_conditions(WalkingSettings(**inputs.get("settings", {})),
+                                      GaitParameters(**inputs.get("gait", {})))
     except (TypeError, ValueError):
         return False
-    return min(pieces_per_phase(settings, gait)) >= 2
+
 
 def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
     with open(path, newline="") as fh:
@@ -532,7 +531,7 @@ def validate_result(directory, reference=None, *, lowpass_hz: float | None = Non
                      "(rad or m) at each heel strike of the stride")
     formulation = summary.get("inputs", {}).get("settings", {}).get("formulation", "paper")
     if formulation == "physical":
-        if _loads_at_strike(summary):
+        if _heel_strike_conditions(summary):
             notes.append("the predicted GRF are per foot, each foot's centre of pressure on its own contact line "
                          "in double support; the ground force is continuous across heel strike and the striking "
                          "foot lands unloaded; of the accelerations only the pelvis translations' are symmetric "

@@ -195,13 +195,7 @@ def audit_step(problem: WalkingProblem, x: np.ndarray, n_samples: int = 201) -> 
             poly = _polygon([pos[c] for c in dyn.contacts], half)
             keep("zmp_outside_support", distance_outside(r.zmp[:2], poly), ["zmp", float(tk)])
         # each loaded foot: COP on its own sole, vertical force, friction
-        for row, fid in enumerate(r.frame_ids):
-            if fid < 0:
-                continue
-            side = model.frames[int(fid)].name[-1]
-            w = r.grf[row]
-            if len(dyn.support) == 1:
-                w = r.wrench  # single support: the whole resultant on the stance foot
+        for side, w in _foot_wrenches(model, r, dyn.support).items():
             fz = float(w[2])
             keep("foot_pulling", fz / bw, [f"foot_{side}", float(tk)], lower=True)
             if fz > LOADED_BW * bw:
@@ -223,6 +217,17 @@ def audit_step(problem: WalkingProblem, x: np.ndarray, n_samples: int = 201) -> 
     return {"samples": int(n_samples), "passed": not failed, "failed": failed, "checks": checks}
 
 
+def _foot_wrenches(model, r, support) -> dict:
+    """Each supporting foot's ground wrench in the two-step result ``r``: ``{side: (6,)}``; in
+    single support the whole resultant is the stance foot's."""
+    out = {}
+    for row, fid in enumerate(r.frame_ids):
+        if fid < 0:
+            continue
+        out[model.frames[int(fid)].name[-1]] = r.wrench if len(support) == 1 else r.grf[row]
+    return out
+
+
 def _foot_loads(problem: WalkingProblem, x: np.ndarray, t: float, mode) -> dict:
     """Vertical force (body weights) of each foot of ``mode.support`` at ``t``, carrying the
     ground wrench as ``mode`` splits it: ``{side: Fz}``."""
@@ -231,10 +236,8 @@ def _foot_loads(problem: WalkingProblem, x: np.ndarray, t: float, mode) -> dict:
     q, v, a = problem.cmap.to_pinocchio(B0 @ P, B1 @ P, B2 @ P)
     r = two_step(problem.model, problem.data, q[0], v[0], a[0], mode=mode.support, loads=problem.loads,
                  derivatives=False, foot_lines=problem.foot_lines.get(mode.name), zmp_required=not problem.physical)
-    bw = problem.body_weight
-    if len(mode.support) == 1:
-        return {mode.support[0][-1]: float(r.wrench[2]) / bw}
-    return {c[-1]: float(r.grf[i][2]) / bw for i, c in enumerate(mode.support)}
+    feet = _foot_wrenches(problem.model, r, mode.support)
+    return {side: float(w[2]) / problem.body_weight for side, w in feet.items()}
 
 
 def event_load_jump(problem: WalkingProblem, x: np.ndarray) -> tuple[float, list]:

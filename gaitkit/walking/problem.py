@@ -251,6 +251,24 @@ def pieces_per_phase(settings: WalkingSettings, gait: GaitParameters) -> list[in
     return [int(np.sum((starts >= a - 1e-12 * T) & (starts < b - 1e-12 * T))) for a, b in zip(events[:-1], events[1:])]
 
 
+def heel_strike_conditions(settings: WalkingSettings, gait: GaitParameters) -> bool:
+    """Whether the problem makes the stride continuous at heel strike: the physical formulation
+    with two or more spline pieces per contact phase (:func:`pieces_per_phase`).  Then the pelvis
+    translations' accelerations are symmetric, ``c''(T) = S c''(0)``; the ground force too,
+    ``F(T) = S F(0)`` (``grf_symmetry`` rows); the striking foot lands unloaded (its load row pinned
+    at 0 at t = 0); and :data:`EVENT_NODES` more nodes hold the loads pinned at zero.
+
+    Each foot's force is continuous in a model without impacts: just before heel strike the rear
+    foot (the stance foot of the previous step) carries the whole ground force, so the front
+    foot's load starts at zero.  Without these conditions the front foot took 1.14 BW at the
+    instant of heel strike while the rear foot dropped from 1.0 to 0.07 BW
+    (``docs/physical_formulation.md``, "The striking foot lands unloaded").  One piece per phase
+    cannot meet them: at m = 6 the feasibility phase stalled at violation 0.033 with the
+    accelerations symmetric, at 4.2e-3 with the striking foot pinned; that grid is the coarse
+    start of the finer ones."""
+    return settings.formulation == "physical" and min(pieces_per_phase(settings, gait)) >= 2
+
+
 def point_velocity_derivatives(model, data, fid, p, J_lwa):
     """World velocity (3,) of a frame origin and its derivatives with respect to q and v.
 
@@ -341,21 +359,12 @@ class WalkingProblem:
         breaks = np.unique(self.basis.knots)
         #: spline pieces in each contact phase (double support, rear foot, forefoot)
         self.pieces_per_phase = pieces_per_phase(s, self.gait_params)
-        #: physical formulation with two or more pieces per contact phase: accelerations are
-        #: symmetric too (one piece per phase cannot meet it: at m = 6 the feasibility phase
-        #: stalled at violation 0.033; that grid is the coarse start of the finer ones)
-        self.accel_symmetry = self.physical and min(self.pieces_per_phase) >= 2
+        #: the heel-strike conditions (:func:`heel_strike_conditions`): pelvis accelerations and
+        #: ground force symmetric, the striking foot unloaded, extra nodes at the events
+        self.heel_strike_conditions = heel_strike_conditions(s, self.gait_params)
         self.t_nodes = np.concatenate([np.linspace(a, b, s.nodes_per_interval + 1)[:-1]
                                        for a, b in zip(breaks[:-1], breaks[1:])] + [breaks[-1:]])
-        #: physical formulation with accelerations symmetric: the striking foot lands unloaded.
-        #: Each foot's force is continuous across heel strike: just before it the rear foot
-        #: (the stance foot of the previous step) carries the whole ground force, made continuous
-        #: by the ``grf_symmetry`` rows, so the front foot's load starts at zero at t = 0.
-        #: Without it the front foot took 1.14 BW at the instant of heel strike while the rear
-        #: foot dropped from 1.0 to 0.07 BW (``docs/physical_formulation.md``, "The striking
-        #: foot lands unloaded")
-        self.loads_at_strike = self.accel_symmetry
-        if self.loads_at_strike:
+        if self.heel_strike_conditions:
             self.t_nodes = self._event_refined(self.t_nodes)
         n_nodes = self.t_nodes.size
         self.B0, self.B1, self.B2 = self.basis.matrices(self.t_nodes)
@@ -502,7 +511,7 @@ class WalkingProblem:
         # without it the solver put 2.7 BW of vertical force on the instant of heel strike
         conditions = [("symmetry_q", E0, L * e), ("symmetry_v", E1, 0 * e)]
         rows_of = {"symmetry_q": keep, "symmetry_v": keep}
-        if self.accel_symmetry:
+        if self.heel_strike_conditions:
             conditions.append(("symmetry_a", E2, 0 * e))
             rows_of["symmetry_a"] = [i for i in keep if DOF_NAMES[i] in ACCEL_SYMMETRIC]
         for label, E, offset in conditions:
@@ -556,7 +565,7 @@ class WalkingProblem:
         res_rows, res_jac = [], []
         node_out = {"tau": [], "zmp": [], "grf": [], "weights": [], "frame_ids": [], "joint_ids": [], "wrench": []}
         tmax = self.tau_max
-        ends = {}  # the ground force and its Jacobian at the step's ends (loads_at_strike)
+        ends = {}  # the ground force and its Jacobian at the step's ends (heel_strike_conditions)
         for k in range(len(self.t_nodes)):
             mode = self.balance_modes[k]
             try:
@@ -594,7 +603,7 @@ class WalkingProblem:
             res_jac.append((sw / tmax)[:, None] * jt)
             if self.physical:
                 blocks += self._balance_blocks(k, r.wrench, wj)
-                if self.loads_at_strike and k in (0, len(self.t_nodes) - 1):
+                if self.heel_strike_conditions and k in (0, len(self.t_nodes) - 1):
                     ends[k] = (r.wrench[:3].copy(), wj[:3].copy())
             else:
                 # ZMP in the support polygon (30)
@@ -754,7 +763,7 @@ class WalkingProblem:
         fz_a, fz_b, lat = self.foot_lines[mode.name].load_rows()
         half = self.skeleton.foot_width / 2 * np.eye(6)[2]
         load_upper = np.array([0.0 if self.unloading[k] else np.inf,
-                               0.0 if (k == 0 and self.loads_at_strike) else np.inf])
+                               0.0 if (k == 0 and self.heel_strike_conditions) else np.inf])
         return [("foot_load", LOAD_ROW_SCALE * np.stack((fz_a, fz_b)), np.zeros(2), load_upper,
                  [f"foot_load@{k}:{mode.name}:{c}" for c in mode.support]),
                 ("foot_cop", np.stack((lat - half, -lat - half)), np.full(2, -np.inf), np.zeros(2),
