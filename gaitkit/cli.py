@@ -109,7 +109,8 @@ def _cmd_walk(args: argparse.Namespace) -> int:
                                contact_nodes_per_interval=args.contact_nodes_per_interval,
                                height=args.height, mass=args.mass, backpack_kg=backpack_kg,
                                backpack_model=args.backpack_model, freeze=args.freeze,
-                               passive_moments=args.passive_moments)
+                               passive_moments=args.passive_moments,
+                               acceleration_weight=args.acceleration_weight)
     # validate everything that can be validated before the solve
     from gaitkit.model.skeleton import REFERENCE_HEIGHT, REFERENCE_MASS
 
@@ -127,8 +128,11 @@ def _cmd_walk(args: argparse.Namespace) -> int:
                              starts=args.starts)
     save_result(result, out, force=args.force)
     s = result.summary
-    print(f"{'converged' if s['success'] else 'NOT CONVERGED'}: {s['message']} | objective {s['objective']:.6g}, "
-          f"max violation {s['max_violation']:.2e}, {s['iterations']} iterations, {s['wall_time_s']:.1f} s")
+    terms = s.get("objective_terms") or {}
+    split = (f" (effort {terms['effort']:.6g} + acceleration {terms['acceleration']:.3g})"
+             if terms.get("acceleration") else "")
+    print(f"{'converged' if s['success'] else 'NOT CONVERGED'}: {s['message']} | objective {s['objective']:.6g}"
+          f"{split}, max violation {s['max_violation']:.2e}, {s['iterations']} iterations, {s['wall_time_s']:.1f} s")
     print(f"result written to {out}/ (result.json, trajectory.npz)")
     audit = s["audit"]
     for check in audit["checks"]:
@@ -222,6 +226,18 @@ def _positive_float(label: str):
     return parse
 
 
+def _nonnegative_float(label: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{label} must be a number, got {text!r}") from None
+        if not math.isfinite(value) or value < 0:
+            raise argparse.ArgumentTypeError(f"{label} must be a non-negative finite number, got {text!r}")
+        return value
+    return parse
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (``gaitkit: error: ...``, exit status 2)."""
 
@@ -283,6 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="passive hip, knee and ankle moments: riener1999 (Riener & Edrich 1999; default physical), "
                         "effort and torque limits on the active part only; none (default paper): all of the "
                         "joint torque is effort")
+    w.add_argument("--acceleration-weight", type=_nonnegative_float("--acceleration-weight"), default=None,
+                   help="weight lambda (s^4/rad^2) of the regularisation lambda * int sum c''^2 dt over the "
+                        "rotational coordinates, added to the effort (default 1e-7 physical, 0 paper)")
     w.add_argument("--height", type=_positive_float("--height"), default=None, help="subject stature in m")
     w.add_argument("--mass", type=_positive_float("--mass"), default=None, help="subject body mass in kg")
     w.add_argument("--quiet", action="store_true", help="no iteration table")

@@ -30,9 +30,12 @@ from gaitkit.walking.solve import predict_walking
 
 #: (name, what it is, WalkingSettings changes)
 MODELS = (
-    ("default", "the default model (physical formulation, passive moments of Riener & Edrich 1999)", {}),
+    ("default", "the default model (physical formulation, passive moments of Riener & Edrich 1999, "
+                "acceleration regularisation 1e-7)", {}),
     ("no-passive", "without passive joint moments: passive_moments='none' (all of the joint torque is effort)",
      {"passive_moments": "none"}),
+    ("no-acceleration", "without the acceleration regularisation: acceleration_weight=0 (the effort alone)",
+     {"acceleration_weight": 0.0}),
     ("paper", "the paper's formulation as published (Xiang et al. 2009): formulation='paper'",
      {"formulation": "paper"}),
 )

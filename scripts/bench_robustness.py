@@ -52,7 +52,10 @@ def main(argv=None) -> int:
         res = predict_walking(settings=settings, verbose=False, perturb=lambda prob, x: perturbed_start(prob, seed, x))
         s = res.summary
         runs.append(res)
-        print(f"start {seed}: {'converged' if s['success'] else 'NOT CONVERGED'} objective {s['objective']:.5f} "
+        terms = s.get("objective_terms") or {}
+        split = (f" (effort {terms['effort']:.5f}, acceleration {terms['acceleration']:.5f})"
+                 if terms.get("acceleration") else "")
+        print(f"start {seed}: {'converged' if s['success'] else 'NOT CONVERGED'} objective {s['objective']:.5f}{split} "
               f"iterations {s['iterations']} {time.perf_counter() - t0:.1f} s audit "
               f"{'passed' if s['audit']['passed'] else 'failed: ' + ','.join(s['audit']['failed'])}", flush=True)
     ok = [r for r in runs if r.summary["success"]]
@@ -63,6 +66,10 @@ def main(argv=None) -> int:
     best = ok[int(np.argmin(obj))]
     names = list(best["dof_names"])
     print(f"objective: min {obj.min():.5f} max {obj.max():.5f} spread {100 * (obj.max() / obj.min() - 1):.2f} %")
+    effort = np.array([(r.summary.get("objective_terms") or {}).get("effort", r.summary["objective"]) for r in ok])
+    if not np.array_equal(effort, obj):
+        print(f"effort alone: min {effort.min():.5f} max {effort.max():.5f} "
+              f"spread {100 * (effort.max() / effort.min() - 1):.2f} %")
     for name in CURVES:
         i = names.index(name)
         rms = [np.degrees(np.sqrt(np.mean((r["coordinates"][:, i] - best["coordinates"][:, i]) ** 2))) for r in ok]

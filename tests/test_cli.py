@@ -28,6 +28,8 @@ def test_model_for_another_subject(capsys):
     (["dance"], "invalid choice: 'dance'"),
     (["walk", "--freeze", "lumbar_extention"], "unknown DOF name 'lumbar_extention' (did you mean lumbar_extension"),
     (["walk", "--freeze", ","], "--freeze needs at least one DOF name"),
+    (["walk", "--acceleration-weight=-1e-7"], "--acceleration-weight must be a non-negative finite number, got '-1e-7'"),
+    (["walk", "--acceleration-weight", "inf"], "--acceleration-weight must be a non-negative finite number, got 'inf'"),
 ])
 def test_bad_input_is_one_line_and_exit_2(argv, needle, capsys):
     with pytest.raises(SystemExit) as exc:

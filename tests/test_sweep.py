@@ -153,6 +153,23 @@ def test_the_passive_moment_model_is_a_resolved_sweep_setting():
     assert spec.inputs()["settings"]["passive_moments"] == "none"
 
 
+def test_the_acceleration_weight_is_a_resolved_sweep_setting():
+    plain = SweepSpec(axes={"speed": "1.2"})
+    chosen = SweepSpec(axes={"speed": "1.2"}, settings={"acceleration_weight": 0})
+    paper = SweepSpec(axes={"speed": "1.2"}, settings={"formulation": "paper"})
+    assert plain.inputs()["settings"]["acceleration_weight"] == 1e-7
+    assert chosen.inputs()["settings"]["acceleration_weight"] == 0.0
+    assert paper.inputs()["settings"]["acceleration_weight"] == 0.0
+    assert chosen.walking_settings(chosen.cases()[0]).acceleration_weight == 0.0
+    for bad, needle in (("1e-7", "must be a number, got '1e-7'"), (-1.0, "non-negative number")):
+        with pytest.raises(SweepInputError, match=needle):
+            SweepSpec(axes={"speed": "1.2"}, settings={"acceleration_weight": bad})
+    from gaitkit.sweep.cli import spec_from_args
+
+    spec, _ = spec_from_args(parser().parse_args(["sweep", "--speed", "1.2", "--acceleration-weight", "3e-8"]))
+    assert spec.inputs()["settings"]["acceleration_weight"] == 3e-8
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["--speed", "1.4:1.0:0.1"], "--speed '1.4:1.0:0.1' is an empty range"),
     (["--speed", "3.5"], "speed 3.5 m/s is not walking"),

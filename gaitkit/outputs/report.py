@@ -101,6 +101,7 @@ def _solver_section(summary: dict) -> str:
         ("iterations", summary.get("iterations")),
         ("wall time (s)", summary.get("wall_time_s")),
         ("objective", summary.get("objective")),
+        *((f"  of which {k}", v) for k, v in (summary.get("objective_terms") or {}).items()),
         ("max violation", summary.get("max_violation")),
         ("KKT residual", summary.get("kkt_residual")),
         ("active constraints", summary.get("n_active_constraints")),

@@ -6,7 +6,8 @@ Directory format (``FORMAT_VERSION``):
     ``format_version``, ``inputs`` (speed, step length, alpha, beta, step width, backpack,
     subject, preset, control points, grid), ``urdf`` (path relative to the project root and its
     SHA-256), ``solver`` (name and settings), ``success`` (bool), ``status``, ``message``,
-    ``iterations``, ``wall_time_s``, ``objective``, ``max_violation``, ``kkt_residual``,
+    ``iterations``, ``wall_time_s``, ``objective`` (and ``objective_terms``: its ``effort`` and
+    ``acceleration`` parts), ``max_violation``, ``kkt_residual``,
     ``n_active_constraints``, ``most_violated`` (name, value) and, for a failed or interrupted
     solve, ``best_iterate: true``.
 ``trajectory.npz``

@@ -13,7 +13,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..cli import _positive_float
+from ..cli import _nonnegative_float, _positive_float
 from .grid import AXES, OPTION, SweepInputError, SweepSpec, load_spec_file
 
 HELP = "solve a grid of conditions (speeds, step lengths, loads, subjects) on Dask, with a summary table"
@@ -50,6 +50,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     s.add_argument("--freeze", default=None, metavar="DOF[,DOF...]", help="further DOFs held at neutral")
     s.add_argument("--passive-moments", choices=("none", "riener1999"), default=None,
                    help="default riener1999 (physical), none (paper)")
+    s.add_argument("--acceleration-weight", type=_nonnegative_float("--acceleration-weight"), default=None,
+                   help="the acceleration regularisation's weight, s^4/rad^2 (default 1e-7 physical, 0 paper)")
     s.add_argument("--max-iterations", type=_int_at_least("--max-iterations"), default=None,
                    help="SQP iterations per run (default as gaitkit walk)")
     s.add_argument("--restarts", type=_int_at_least("--restarts", 0), default=None,
@@ -93,7 +95,7 @@ def spec_from_args(args) -> tuple[SweepSpec, dict]:
             axes[axis] = text
     settings = dict(base["settings"])
     for key in ("formulation", "control_points", "nodes_per_interval", "contact_nodes_per_interval",
-                "backpack_model", "passive_moments", "max_iterations", "restarts"):
+                "backpack_model", "passive_moments", "acceleration_weight", "max_iterations", "restarts"):
         if getattr(args, key) is not None:
             settings[key] = getattr(args, key)
     if args.freeze is not None:

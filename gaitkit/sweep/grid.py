@@ -47,7 +47,7 @@ MAX_CASES = 1_000_000
 #: keys of the ``[settings]`` table of a spec file and their types
 SETTING_TYPES = {"formulation": str, "control_points": int, "nodes_per_interval": int,
                  "contact_nodes_per_interval": int, "backpack_model": str, "freeze": list,
-                 "passive_moments": str, "max_iterations": int, "restarts": int}
+                 "passive_moments": str, "acceleration_weight": float, "max_iterations": int, "restarts": int}
 
 
 def model_settings(s: dict) -> dict:
@@ -57,7 +57,7 @@ def model_settings(s: dict) -> dict:
             "nodes_per_interval": s.get("nodes_per_interval"),
             "contact_nodes_per_interval": s.get("contact_nodes_per_interval"),
             "backpack_model": s.get("backpack_model", "point"), "freeze": tuple(s.get("freeze", ())),
-            "passive_moments": s.get("passive_moments")}
+            "passive_moments": s.get("passive_moments"), "acceleration_weight": s.get("acceleration_weight")}
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 
@@ -241,6 +241,8 @@ def _check_settings(settings: dict) -> dict:
             value = list(value)
         elif want is int and (isinstance(value, bool) or not isinstance(value, int)):
             raise SweepInputError(f"setting {key} must be an integer, got {value!r}")
+        elif want is float and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise SweepInputError(f"setting {key} must be a number, got {value!r}")
         elif want is str and not isinstance(value, str):
             raise SweepInputError(f"setting {key} must be a string, got {value!r}")
         out[key] = value
@@ -265,6 +267,7 @@ def _check_settings(settings: dict) -> dict:
     if ws.contact_nodes_per_interval is not None:
         resolved["contact_nodes_per_interval"] = ws.contact_nodes_per_interval
     resolved["passive_moments"] = ws.passive_moments
+    resolved["acceleration_weight"] = ws.acceleration_weight
     return resolved
 
 

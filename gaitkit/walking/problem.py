@@ -45,7 +45,9 @@ them again would make the equality Jacobian rank-deficient.
 
 Objective (26): ``int_0^T sum_i (tau_i / |tau_i|max)^2 dt`` over the body DOFs, by the trapezoidal
 rule on the node grid; written as a sum of squares r . r with r_k,i = sqrt(w_k) tau_k,i / tau_max,i
-so that the solver can use a Gauss-Newton Hessian.
+so that the solver can use a Gauss-Newton Hessian.  The physical formulation adds a small
+regularisation, ``lambda int sum_i c_i''^2 dt`` over the rotational coordinates
+(``WalkingSettings.acceleration_weight``), as more residuals, linear in the control points.
 """
 
 from __future__ import annotations
@@ -105,8 +107,13 @@ ACCEL_SYMMETRIC = ("pelvis_tx", "pelvis_ty", "pelvis_tz")
 #: 1.4 m/s but not at 1.6 m/s, 0.801 m (ZMP and COP 6.5 mm outside between the nodes, and its
 #: coarse stage stalled in feasibility); four pass all five speeds of ``scripts/bench_speeds.py``
 #: (``docs/physical_formulation.md``, "Other speeds").
-FORMULATIONS = {"physical": {"control_points": 9, "nodes_per_interval": 4, "passive_moments": "riener1999"},
-                "paper": {"control_points": 6, "nodes_per_interval": 2, "passive_moments": "none"}}
+FORMULATIONS = {"physical": {"control_points": 9, "nodes_per_interval": 4, "passive_moments": "riener1999",
+                             "acceleration_weight": 1e-7},
+                "paper": {"control_points": 6, "nodes_per_interval": 2, "passive_moments": "none",
+                          "acceleration_weight": 0.0}}
+#: the coordinates whose accelerations the regularisation of :attr:`WalkingSettings.acceleration_weight`
+#: penalises: every rotation (the pelvis's three and the body joints'), rad/s^2
+ACCELERATION_COORDINATES = tuple(n for n in DOF_NAMES if n not in ("pelvis_tx", "pelvis_ty", "pelvis_tz"))
 
 
 class TrialPointError(ValueError):
@@ -171,6 +178,17 @@ class WalkingSettings:
         limits apply to the active part ``tau - tau_passive``, while ``tau`` in the results stays
         the net joint moment.  ``"none"`` (default paper, as published): all of the joint torque
         is effort.
+    acceleration_weight : ``lambda`` (s^4/rad^2) of the term ``lambda * int sum_i c_i''(t)^2 dt``
+        added to the effort (26), over the rotational coordinates
+        (:data:`ACCELERATION_COORDINATES`), by the same trapezoidal rule; default ``1e-7``
+        physical, ``0`` paper (as published).  Squared joint accelerations are a term of the
+        cost of the predictive simulations of Falisse et al. (2019); here it is a small
+        regularisation: an angular acceleration of ``1 / sqrt(lambda)`` (3160 rad/s^2 at the
+        default) costs as much as one joint at full strength.  It gives curvature to directions
+        the effort hardly sees (light distal segments: forearm pronation and arm rotation
+        reached several hundred rad/s^2 without it) and, at the default, is about 2 % of the
+        objective of normal walking; ``result.json`` reports both terms (``objective_terms``).
+        Measurements: ``docs/physical_formulation.md``, "Acceleration regularisation".
     """
 
     formulation: str = "physical"
@@ -184,12 +202,13 @@ class WalkingSettings:
     backpack_kg: float = 0.0
     backpack_model: str = "point"
     passive_moments: str | None = None
+    acceleration_weight: float | None = None
 
     def __post_init__(self):
         if self.formulation not in FORMULATIONS:
             raise ValueError(f"formulation must be one of {', '.join(FORMULATIONS)}, got {self.formulation!r}")
         defaults = FORMULATIONS[self.formulation]
-        for name in ("control_points", "nodes_per_interval", "passive_moments"):
+        for name in ("control_points", "nodes_per_interval", "passive_moments", "acceleration_weight"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, defaults[name])
         least = 6 if self.formulation == "physical" else 4
@@ -219,6 +238,10 @@ class WalkingSettings:
         if not math.isfinite(self.backpack_kg) or self.backpack_kg < 0:
             raise ValueError(f"backpack mass must be a non-negative number of kg, got {self.backpack_kg!r}")
         check_passive_model(self.passive_moments)
+        w = self.acceleration_weight
+        if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) or w < 0:
+            raise ValueError(f"acceleration_weight must be a non-negative number (s^4/rad^2), got {w!r}")
+        object.__setattr__(self, "acceleration_weight", float(w))
 
 
 def event_knots(m: int, gait: GaitParameters) -> np.ndarray:
@@ -424,6 +447,7 @@ class WalkingProblem:
         self.fixed_value = np.where(full_lo == full_hi, full_lo, 0.0)
         self.x_lower, self.x_upper = full_lo[self.free], full_hi[self.free]
         self.n = self.free.size
+        self._acceleration_jac = self._acceleration_residual_jacobian()
 
         self.tau_max = np.array([d.torque_max for d in DOF_TABLE[6:]])  # body DOFs, coordinate order
         self.body_v = self.cmap.idx_v  # Pinocchio v indices of the body DOFs
@@ -435,6 +459,34 @@ class WalkingProblem:
         #: at a trial point without a ZMP, return NaN (solvers backtrack) instead of raising
         self.nan_on_free_fall = True
         self._ensure_layout()  # fixes the constraint rows (c_lower, c_upper, labels)
+
+    def _acceleration_residual_jacobian(self) -> np.ndarray:
+        """The constant matrix ``A`` (rows, m*55) of the regularisation's residuals ``A x_full``:
+        ``sqrt(lambda w_k) c_i''(t_k)`` for each node ``k`` and each coordinate ``i`` of
+        :data:`ACCELERATION_COORDINATES` that is not frozen (``c'' = B2 P`` is linear in the
+        control points), so that the term is ``|A x_full|^2`` and its Gauss-Newton Hessian exact."""
+        lam = self.settings.acceleration_weight
+        m = self.settings.control_points
+        moving = np.zeros(N_COORD, bool)
+        moving[self.free % N_COORD] = True
+        coords = [DOF_NAMES.index(n) for n in ACCELERATION_COORDINATES if moving[DOF_NAMES.index(n)]]
+        if not lam or not coords:
+            return np.zeros((0, m * N_COORD))
+        coords = np.array(coords)
+        A = np.zeros((self.t_nodes.size, coords.size, m, N_COORD))
+        scale = np.sqrt(lam * self.quad_weights)
+        for r, i in enumerate(coords):
+            A[:, r, :, i] = scale[:, None] * self.B2
+        return A.reshape(self.t_nodes.size * coords.size, m * N_COORD)
+
+    def objective_terms(self, x: np.ndarray) -> dict:
+        """The objective at ``x`` split into its terms: ``effort`` (Eq. 26 on the active
+        torques) and ``acceleration`` (the regularisation of ``acceleration_weight``)."""
+        res = self.evaluate(x).residual
+        k = self._acceleration_jac.shape[0]
+        acc = res[res.size - k:] if k else res[:0]
+        effort = res[:res.size - k]
+        return {"effort": float(effort @ effort), "acceleration": float(acc @ acc)}
 
     def passive_body_torques(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The passive moments of the body DOFs (49,) in coordinate order (N m, zero without a
@@ -704,6 +756,10 @@ class WalkingProblem:
         xf = self.full_x(x)
         for b in self._static:
             b.value = b.jac @ xf
+        if self._acceleration_jac.shape[0]:
+            # the acceleration regularisation (WalkingSettings.acceleration_weight): last residuals
+            res_rows.append(self._acceleration_jac @ xf)
+            res_jac.append(self._acceleration_jac)
         if ends:
             # the ground force is continuous across heel strike: F(T) = S F(0) (the lateral
             # component flips), body weights.  With the striking foot unloaded at t = 0 the rear

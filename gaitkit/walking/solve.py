@@ -362,6 +362,7 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
         "phases": [{k: v for k, v in p.items() if k not in ("x", "last_x", "settings")} for p in phases],
         "wall_time_s": time.perf_counter() - t_start,
         "objective": float(problem.objective(x)),
+        "objective_terms": problem.objective_terms(x),
         "max_violation": viol,
         "kkt_residual": float(last.get("kkt_residual", float("nan"))),
         "n_active_constraints": _count_active(problem, x),
