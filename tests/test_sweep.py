@@ -232,7 +232,9 @@ def test_every_case_is_a_result_directory_and_a_row(one_worker):
         result = load_result(d)  # a normal result directory, failed or not
         s = result.summary
         assert s["inputs"]["gait"]["speed"] == r["speed"] and s["inputs"]["gait"]["step_length"] == r["step_length"]
-        assert r["effort_per_distance"] == pytest.approx(s["objective"] / r["step_length"], rel=1e-12)
+        effort = s["objective_terms"]["effort"]
+        assert r["effort"] == pytest.approx(effort, rel=1e-12) and r["objective"] == pytest.approx(s["objective"])
+        assert r["effort_per_distance"] == pytest.approx(effort / r["step_length"], rel=1e-12)
         assert r["status"] == ("solved" if s["success"] else "failed") and (r["reason"] == "") == s["success"]
         assert s["best_iterate"] == (not s["success"])
         if r["success"]:

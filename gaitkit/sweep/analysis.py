@@ -1,7 +1,7 @@
 """The science a sweep answers, from its summary table alone.
 
-* Effort per distance (the objective of Eq. 26 divided by the step length) over speed and step
-  length: a contour plot per load and subject.
+* Effort per distance (the effort of Eq. 26, without the acceleration regularisation, divided
+  by the step length) over speed and step length: a contour plot per load and subject.
 * For each speed, the step length that minimises effort per distance -- the step length the
   model predicts people choose -- refined by a parabola through the grid minimum and its two
   neighbours (``bracketed`` when the minimum is inside the grid; at an edge of the grid the

@@ -35,8 +35,9 @@ COLUMNS = (
     ("reason", "string", "", "why the case failed (empty when solved)"),
     ("audit_passed", "bool", "", "the physics audit of the step passed"),
     ("audit_failed", "string", "", "names of the failed audit checks, comma-separated"),
-    ("objective", "float64", "s", "dynamic effort of the step, int sum (tau/tau_max)^2 dt (Eq. 26)"),
-    ("effort_per_distance", "float64", "s/m", "objective / step length"),
+    ("objective", "float64", "s", "the objective minimised: effort plus the acceleration regularisation"),
+    ("effort", "float64", "s", "dynamic effort of the step, int sum (tau/tau_max)^2 dt (Eq. 26)"),
+    ("effort_per_distance", "float64", "s/m", "effort / step length"),
     ("max_violation", "float64", "", "largest constraint violation"),
     ("iterations", "int64", "", "SQP iterations, all phases"),
     ("peak_vgrf_bw", "float64", "BW", "peak vertical ground force under one foot / body weight"),
@@ -139,8 +140,10 @@ def case_row(case_dir: Path) -> dict:
                    max_violation=_finite(s["max_violation"]), iterations=int(s["iterations"]),
                    wall_time_s=_finite(s["wall_time_s"]), height=s["inputs"]["subject"]["height"],
                    mass=s["inputs"]["subject"]["mass"])
-        if row["objective"] is not None:
-            row["effort_per_distance"] = row["objective"] / inp["step_length"]
+        # results written before the objective had terms: all of it was effort
+        row["effort"] = _finite((s.get("objective_terms") or {}).get("effort", s["objective"]))
+        if row["effort"] is not None:
+            row["effort_per_distance"] = row["effort"] / inp["step_length"]
         row.update({k: _finite(v) for k, v in gait_measures(res.arrays, s).items()})
     return row
 
