@@ -100,3 +100,86 @@ def test_gradient_and_residual_jacobian_against_finite_differences(pair, point):
     # they are linear in x: their Jacobian is the same elsewhere
     other = np.clip(point + 0.03, reg.x_lower, reg.x_upper)
     np.testing.assert_array_equal(reg.objective_residual(other)[1][-k:], Jr[-k:])
+
+
+# -- check nodes and the audit-driven refinement (WalkingSettings.check_nodes) -------------------
+
+def test_check_nodes_add_rows_but_leave_the_objective_unchanged(pair, point):
+    bare = pair[0]
+    s = bare.settings
+    from dataclasses import replace
+
+    checked = WalkingProblem(GaitParameters(), replace(s, check_nodes=(0.37,)))
+    T = bare.gait_params.duration
+    assert checked.t_nodes.size == bare.t_nodes.size + 1 and np.any(np.isclose(checked.t_nodes, 0.37 * T))
+    assert checked.m > bare.m and checked.quad_weights[np.isclose(checked.t_nodes, 0.37 * T)] == 0.0
+    np.testing.assert_allclose(checked.quad_weights.sum(), T, rtol=1e-12)
+    assert checked.objective(point) == pytest.approx(bare.objective(point), rel=1e-12)
+    labels = [lab for lab in checked.constraint_labels if "@" in lab]
+    k = int(np.flatnonzero(np.isclose(checked.t_nodes, 0.37 * T))[0])
+    assert any(lab.startswith(f"torque@{k}:") for lab in labels)   # the node's rows are written
+
+
+@pytest.mark.parametrize("bad, needle", [((0.0,), "strictly between 0 and 1"), ((1.2,), "strictly between"),
+                                         (("0.5",), "strictly between"), ((True,), "strictly between")])
+def test_bad_check_nodes_are_refused(bad, needle):
+    with pytest.raises(ValueError, match=needle):
+        WalkingSettings(check_nodes=bad)
+    with pytest.raises(ValueError, match="physical formulation"):
+        WalkingSettings(formulation="paper", check_nodes=(0.5,))
+
+
+def _fake_audit(fail_times):
+    """An audit that fails foot_pulling at the first time of ``fail_times`` not yet a node of the
+    problem it is given (passes when every time is a node)."""
+    def audit(problem, x):
+        pending = [t for t in fail_times if np.min(np.abs(problem.t_nodes - t)) > 1e-9]
+        ok = not pending
+        check = {"name": "foot_pulling", "passed": ok, "value": 0.0 if ok else -2e-4, "limit": 0.0,
+                 "where": ["foot_r", pending[0] if pending else 0.0]}
+        return {"passed": ok, "failed": [] if ok else ["foot_pulling"], "checks": [check], "samples": 201}
+    return audit
+
+
+def _fake_loop(converge):
+    calls = []
+
+    def loop(problem, x, plan, **kw):
+        calls.append((problem, plan, kw.get("prefix")))
+        return [{"success": converge, "status": "converged" if converge else "max_iterations", "iterations": 3,
+                 "objective": 1.0, "max_violation": 0.0, "x": x + 1.0}], x + 1.0, False
+    return loop, calls
+
+
+def test_refinement_adds_a_node_where_the_audit_fails_and_keeps_a_converged_round(pair, monkeypatch):
+    import gaitkit.walking.solve as solve
+
+    bare = pair[0]
+    T = bare.gait_params.duration
+    t_fail = [0.4137 * T, 0.8123 * T]
+    loop, calls = _fake_loop(converge=True)
+    monkeypatch.setattr(solve, "audit_step", _fake_audit(t_fail))
+    monkeypatch.setattr(solve, "_phase_loop", loop)
+    x0 = np.zeros(bare.n)
+    problem, x, audit, rounds, phases, stopped = solve._refine_on_audit(
+        bare, x0, restarts=1, tol=1e-3, solver="sqp", sqp_settings=None, callback=None, verbose=False)
+    assert not stopped and audit["passed"] and len(rounds) == 2 and all(r["kept"] for r in rounds)
+    assert [r["times_s"] for r in rounds] == [[t_fail[0]], [t_fail[1]]]
+    np.testing.assert_allclose(problem.settings.check_nodes, [0.4137, 0.8123])
+    assert problem.t_nodes.size == bare.t_nodes.size + 2
+    assert calls[0][1] == ["optimize", "restart"] and calls[0][2] == "refined"
+    np.testing.assert_array_equal(x, x0 + 2.0)   # each kept round starts from the previous solution
+    # a round whose solve does not converge is recorded and not kept: the solution stays
+    loop, calls = _fake_loop(converge=False)
+    monkeypatch.setattr(solve, "_phase_loop", loop)
+    problem, x, audit, rounds, phases, stopped = solve._refine_on_audit(
+        bare, x0, restarts=1, tol=1e-3, solver="sqp", sqp_settings=None, callback=None, verbose=False)
+    assert problem is bare and x is x0 and not audit["passed"] and phases == []
+    assert len(rounds) == 1 and not rounds[0]["kept"]
+    # at most REFINEMENT_ROUNDS rounds
+    many = [f * T for f in (0.11, 0.22, 0.33, 0.44, 0.55)]
+    monkeypatch.setattr(solve, "audit_step", _fake_audit(many))
+    monkeypatch.setattr(solve, "_phase_loop", _fake_loop(converge=True)[0])
+    rounds = solve._refine_on_audit(bare, x0, restarts=0, tol=1e-3, solver="sqp", sqp_settings=None,
+                                    callback=None, verbose=False)[3]
+    assert len(rounds) == solve.REFINEMENT_ROUNDS

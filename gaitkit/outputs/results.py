@@ -8,7 +8,8 @@ Directory format (``FORMAT_VERSION``):
     SHA-256), ``solver`` (name and settings), ``success`` (bool), ``status``, ``message``,
     ``iterations``, ``wall_time_s``, ``objective`` (and ``objective_terms``: its ``effort`` and
     ``acceleration`` parts), ``max_violation``, ``kkt_residual``,
-    ``n_active_constraints``, ``most_violated`` (name, value) and, for a failed or interrupted
+    ``n_active_constraints``, ``most_violated`` (name, value), ``refinement`` (rounds of the
+    audit-driven refinement) and, for a failed or interrupted
     solve, ``best_iterate: true``.
 ``trajectory.npz``
     on a uniform output grid over the step (``t[0] = 0``, ``t[-1] = T``): ``t`` (N,), ``q`` (N, 56)

@@ -189,6 +189,11 @@ class WalkingSettings:
         reached several hundred rad/s^2 without it) and, at the default, is about 2 % of the
         objective of normal walking; ``result.json`` reports both terms (``objective_terms``).
         Measurements: ``docs/physical_formulation.md``, "Acceleration regularisation".
+    check_nodes : physical formulation: more nodes, as fractions of the step in (0, 1), that
+        carry the constraint rows of a node but no quadrature weight, so the objective is
+        unchanged.  :func:`gaitkit.walking.solve.predict_walking` adds them where the dense
+        audit of a converged solve fails between the nodes, and solves again (``refinement``
+        in ``result.json``); default none.
     """
 
     formulation: str = "physical"
@@ -203,6 +208,7 @@ class WalkingSettings:
     backpack_model: str = "point"
     passive_moments: str | None = None
     acceleration_weight: float | None = None
+    check_nodes: tuple[float, ...] = ()
 
     def __post_init__(self):
         if self.formulation not in FORMULATIONS:
@@ -242,6 +248,13 @@ class WalkingSettings:
         if isinstance(w, bool) or not isinstance(w, (int, float)) or not math.isfinite(w) or w < 0:
             raise ValueError(f"acceleration_weight must be a non-negative number (s^4/rad^2), got {w!r}")
         object.__setattr__(self, "acceleration_weight", float(w))
+        if isinstance(self.check_nodes, (str, bytes)) or not all(
+                isinstance(f, (int, float)) and not isinstance(f, bool) and 0 < f < 1 for f in self.check_nodes):
+            raise ValueError(f"check_nodes must be fractions of the step strictly between 0 and 1, "
+                             f"got {self.check_nodes!r}")
+        if self.check_nodes and self.formulation != "physical":
+            raise ValueError("check_nodes apply to the physical formulation")
+        object.__setattr__(self, "check_nodes", tuple(sorted(float(f) for f in self.check_nodes)))
 
 
 def event_knots(m: int, gait: GaitParameters) -> np.ndarray:
@@ -389,6 +402,11 @@ class WalkingProblem:
                                        for a, b in zip(breaks[:-1], breaks[1:])] + [breaks[-1:]])
         if self.heel_strike_conditions:
             self.t_nodes = self._event_refined(self.t_nodes)
+        #: the nodes of the objective's quadrature; check nodes (WalkingSettings.check_nodes) carry
+        #: constraint rows only
+        self.quadrature_nodes = self.t_nodes
+        if s.check_nodes:
+            self.t_nodes = np.unique(np.concatenate([self.t_nodes, T * np.asarray(s.check_nodes)]))
         n_nodes = self.t_nodes.size
         self.B0, self.B1, self.B2 = self.basis.matrices(self.t_nodes)
         self.modes = [self.gait.mode_at(t) for t in self.t_nodes]
@@ -435,8 +453,10 @@ class WalkingProblem:
             self.contact_nodes[::stride] = True
             self._contact_rows = ([2, 3, 4, 5], [2, 4, 5], [2, 5])
         self._check_contact_grid()
-        gaps = np.diff(self.t_nodes)
-        self.quad_weights = np.concatenate([[gaps[0]], gaps[1:] + gaps[:-1], [gaps[-1]]]) / 2  # trapezoid
+        gaps = np.diff(self.quadrature_nodes)
+        self.quad_weights = np.zeros(n_nodes)  # trapezoid on the quadrature nodes, 0 at check nodes
+        self.quad_weights[np.searchsorted(self.t_nodes, self.quadrature_nodes)] = np.concatenate(
+            [[gaps[0]], gaps[1:] + gaps[:-1], [gaps[-1]]]) / 2
 
         # bounds and frozen-variable elimination
         lo, hi = coordinate_bounds(self.skeleton, s.preset, freeze=s.freeze)

@@ -299,6 +299,58 @@ def _user_stopped(phases: list[dict]) -> bool:
     return bool(phases) and phases[-1]["status"] in ("interrupted", "callback")
 
 
+#: rounds of audit-driven refinement after a converged solve (:func:`_refine_on_audit`)
+REFINEMENT_ROUNDS = 2
+
+
+def _refine_on_audit(problem: WalkingProblem, x: np.ndarray, *, restarts: int, tol: float, solver, sqp_settings,
+                     callback, verbose):
+    """Where the dense audit of a converged solve fails, add a check node (constraint rows, no
+    quadrature weight: ``WalkingSettings.check_nodes``) at the time of each failed check's worst
+    value and solve again from the solution; at most :data:`REFINEMENT_ROUNDS` rounds.  A round
+    is kept only when its solve converges (else the previous solution stays, and the round is
+    recorded as not kept).
+
+    Returns ``(problem, x, audit, refinement, phases, interrupted)``: the problem and point of
+    the result, its audit, one record per round (``failed`` checks, ``times_s`` of the nodes
+    added, ``kept``, ``iterations``, ``objective``), and the kept rounds' phases."""
+    from dataclasses import replace
+
+    loop = dict(solver=solver, sqp_settings=sqp_settings, callback=callback, verbose=verbose)
+    T = problem.gait_params.duration
+    audit = audit_step(problem, x)
+    rounds, phases = [], []
+    for _ in range(REFINEMENT_ROUNDS):
+        if audit["passed"]:
+            break
+        times = sorted({float(c["where"][-1]) for c in audit["checks"]
+                        if not c["passed"] and isinstance(c.get("where"), list) and c["where"]
+                        and isinstance(c["where"][-1], (int, float))})
+        new = [t for t in times if 0 < t < T and np.min(np.abs(problem.t_nodes - t)) > 1e-6 * T]
+        if not new:
+            break
+        settings = replace(problem.settings, check_nodes=problem.settings.check_nodes + tuple(t / T for t in new))
+        refined = WalkingProblem(problem.gait_params, settings)
+        if verbose:
+            print(f"== refinement: the audit failed {', '.join(audit['failed'])}; a check node at "
+                  f"t = {', '.join(f'{t:.4f}' for t in new)} s, solving again", flush=True)
+        log.info("refinement: check nodes at %s s after the audit failed %s", new, audit["failed"])
+        more, xr, stop = _phase_loop(refined, x, ["optimize"] + ["restart"] * restarts, prefix="refined", **loop)
+        kept = bool(more) and bool(more[-1].get("success")) and not stop
+        record = {"failed": list(audit["failed"]), "times_s": new, "kept": kept,
+                  "iterations": int(sum(p.get("iterations", 0) for p in more)),
+                  "objective": float(more[-1]["objective"]) if more else float("nan")}
+        rounds.append(record)
+        if stop:
+            return problem, x, audit, rounds, phases, True
+        if not kept:
+            break
+        problem, x = refined, _best_phase(more, tol)["x"]
+        phases += more
+        audit = audit_step(problem, x)
+    return problem, x, audit, rounds, phases, False
+
+
 def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, solver, feasibility_first,
                   sqp_settings, verbose, callback, n_samples, restarts, coarse=None) -> WalkResult:
     """One solve (feasibility phase, effort phase, restarts) from ``x0``; with ``coarse``, ``x0``
@@ -306,6 +358,7 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
     loop = dict(solver=solver, sqp_settings=sqp_settings, callback=callback, verbose=verbose)
     tol = (sqp_settings or walking_sqp_settings()).tol_feasibility
     plan = (["feasibility"] if feasibility_first else []) + ["optimize"] + ["restart"] * restarts
+    inputs = problem.settings  # the caller's (a refinement adds check nodes to the problem's)
     phases, x, interrupted = [], x0, False
     if coarse is not None:
         first = plan[:1] if feasibility_first else []
@@ -335,6 +388,11 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
         x = _best_phase(more, tol)["x"]
     phases += more
     interrupted = interrupted or stop
+    audit, refinement = None, []
+    if problem.physical and phases and phases[-1].get("success") and not interrupted:
+        problem, x, audit, refinement, more, stop = _refine_on_audit(problem, x, restarts=restarts, tol=tol, **loop)
+        phases += more
+        interrupted = interrupted or stop
     last = phases[-1] if phases else {"status": "interrupted", "message": "interrupted before the first iterate",
                                       "success": False, "iterations": 0}
     if interrupted:
@@ -346,10 +404,10 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
     feasible_first = (not feasibility_first) or (phases and phases[0]["phase"] in ("feasibility",
                                                                                    "coarse_feasibility"))
     success = (bool(last.get("success")) and not interrupted and feasible_first
-               and last.get("phase") in ("optimize", "restart"))
+               and last.get("phase") in ("optimize", "restart", "refined_optimize", "refined_restart"))
     summary = {
         "format_version": FORMAT_VERSION,
-        "inputs": {"gait": asdict(problem.gait_params), "settings": asdict(problem.settings),
+        "inputs": {"gait": asdict(problem.gait_params), "settings": asdict(inputs),
                    "duration_s": problem.gait_params.duration, "subject": {"height": problem.skeleton.height,
                                                                             "mass": problem.skeleton.mass}},
         "urdf": _urdf_record(problem),
@@ -369,7 +427,8 @@ def _predict_once(problem: WalkingProblem, x0: np.ndarray, t_start: float, *, so
         "most_violated": problem.most_violated(x, 10),
         "problem": problem.counts(),
         "contact_drift": contact_drift(problem, x),
-        "audit": audit_step(problem, x),
+        "audit": audit if audit is not None else audit_step(problem, x),
+        "refinement": refinement,
         "provenance": provenance(),
     }
     if verbose:
