@@ -214,28 +214,27 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive_float(label: str):
+def _finite_float(label: str, *, zero: bool):
+    """argparse type: a finite number above 0 (``zero``: at least 0), the error naming ``label``."""
+    kind = "non-negative" if zero else "positive"
+
     def parse(text: str) -> float:
         try:
             value = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{label} must be a number, got {text!r}") from None
-        if not math.isfinite(value) or value <= 0:
-            raise argparse.ArgumentTypeError(f"{label} must be a positive finite number, got {text!r}")
+        if not math.isfinite(value) or value < 0 or (value == 0 and not zero):
+            raise argparse.ArgumentTypeError(f"{label} must be a {kind} finite number, got {text!r}")
         return value
     return parse
+
+
+def _positive_float(label: str):
+    return _finite_float(label, zero=False)
 
 
 def _nonnegative_float(label: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{label} must be a number, got {text!r}") from None
-        if not math.isfinite(value) or value < 0:
-            raise argparse.ArgumentTypeError(f"{label} must be a non-negative finite number, got {text!r}")
-        return value
-    return parse
+    return _finite_float(label, zero=True)
 
 
 class _Parser(argparse.ArgumentParser):
