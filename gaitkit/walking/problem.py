@@ -503,9 +503,8 @@ class WalkingProblem:
         """The objective at ``x`` split into its terms: ``effort`` (Eq. 26 on the active
         torques) and ``acceleration`` (the regularisation of ``acceleration_weight``)."""
         res = self.evaluate(x).residual
-        k = self._acceleration_jac.shape[0]
-        acc = res[res.size - k:] if k else res[:0]
-        effort = res[:res.size - k]
+        split = res.size - self._acceleration_jac.shape[0]  # the regularisation's residuals come last
+        effort, acc = res[:split], res[split:]
         return {"effort": float(effort @ effort), "acceleration": float(acc @ acc)}
 
     def passive_body_torques(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -335,7 +335,7 @@ def _refine_on_audit(problem: WalkingProblem, x: np.ndarray, *, restarts: int, t
             print(f"== refinement: the audit failed {', '.join(audit['failed'])}; a check node at "
                   f"t = {', '.join(f'{t:.4f}' for t in new)} s, solving again", flush=True)
         log.info("refinement: check nodes at %s s after the audit failed %s", new, audit["failed"])
-        more, xr, stop = _phase_loop(refined, x, ["optimize"] + ["restart"] * restarts, prefix="refined", **loop)
+        more, _, stop = _phase_loop(refined, x, ["optimize"] + ["restart"] * restarts, prefix="refined", **loop)
         kept = bool(more) and bool(more[-1].get("success")) and not stop
         record = {"failed": list(audit["failed"]), "times_s": new, "kept": kept,
                   "iterations": int(sum(p.get("iterations", 0) for p in more)),
