@@ -120,6 +120,39 @@ def test_check_nodes_add_rows_but_leave_the_objective_unchanged(pair, point):
     assert any(lab.startswith(f"torque@{k}:") for lab in labels)   # the node's rows are written
 
 
+def test_check_nodes_bound_the_speed_of_every_point_in_contact(pair, point):
+    """At a check node each contacting point's horizontal speed is held within CHECK_NODE_SLIP
+    (rows against the kinematics of the point, evaluated independently)."""
+    import pinocchio as pin
+    from dataclasses import replace
+
+    from gaitkit.walking.problem import CHECK_NODE_SLIP
+
+    bare = pair[0]
+    checked = WalkingProblem(GaitParameters(), replace(bare.settings, check_nodes=(0.13, 0.47, 0.83)))
+    c = checked.constraints(point)
+    labels = checked.constraint_labels
+    T = checked.gait_params.duration
+    for frac in (0.13, 0.47, 0.83):
+        k = int(np.flatnonzero(np.isclose(checked.t_nodes, frac * T))[0])
+        held = checked.gait.mode_at(frac * T).contacts
+        rows = [i for i, lab in enumerate(labels) if lab.startswith(f"stance_slip@{k}:")]
+        assert sorted({labels[i].split(":")[1] for i in rows}) == sorted(held) and len(rows) == 2 * len(held)
+        np.testing.assert_array_equal(checked.c_lower[rows], -CHECK_NODE_SLIP)
+        np.testing.assert_array_equal(checked.c_upper[rows], CHECK_NODE_SLIP)
+        B0, B1, _ = checked.basis.matrices(np.array([frac * T]))
+        P = checked.control_points(point)
+        q, v, _ = checked.cmap.to_pinocchio(B0 @ P, B1 @ P, B1 @ P)
+        data = checked.model.createData()
+        pin.forwardKinematics(checked.model, data, q[0], v[0])
+        for i in rows:
+            name, axis = labels[i].split(":")[1:]
+            vel = pin.getFrameVelocity(checked.model, data, checked.frames[name], pin.LOCAL_WORLD_ALIGNED).linear
+            assert c[i] == pytest.approx(vel["xy".index(axis[1])], abs=1e-10)
+    # the regular nodes have no such rows
+    assert not any(lab.startswith("stance_slip@") for lab in bare.constraint_labels)
+
+
 @pytest.mark.parametrize("bad, needle", [((0.0,), "strictly between 0 and 1"), ((1.2,), "strictly between"),
                                          (("0.5",), "strictly between"), ((True,), "strictly between")])
 def test_bad_check_nodes_are_refused(bad, needle):
@@ -136,7 +169,7 @@ def _fake_audit(fail_times):
         pending = [t for t in fail_times if np.min(np.abs(problem.t_nodes - t)) > 1e-9]
         ok = not pending
         check = {"name": "foot_pulling", "passed": ok, "value": 0.0 if ok else -2e-4, "limit": 0.0,
-                 "where": ["foot_r", pending[0] if pending else 0.0]}
+                 "where": ["foot_r", pending[0] if pending else 0.0], "refine_at": pending[0] if pending else 0.0}
         return {"passed": ok, "failed": [] if ok else ["foot_pulling"], "checks": [check], "samples": 201}
     return audit
 

@@ -154,6 +154,39 @@ def test_audit_flags_feet_that_slide_and_refuses_a_coarse_grid():
         audit_step(problem, x, n_samples=50)
 
 
+def test_the_audit_asks_for_a_node_where_a_contact_slides_fastest():
+    """A node acts on the slip path where the point slides fastest; the path is longest where the
+    contact ends, which is an event and already a node.  Checked against the kinematics of the
+    point sampled independently on the audit's grid."""
+    problem = WalkingProblem(settings=WalkingSettings(control_points=6, nodes_per_interval=2))
+    x0 = problem.initial_guess()
+    x = np.clip(x0 + 0.05 * np.random.default_rng(4).standard_normal(x0.size), problem.x_lower, problem.x_upper)
+    audit = audit_step(problem, x)
+    total = next(c for c in audit["checks"] if c["name"] == "contact_slip_total")
+    name, t_end = total["where"]
+    T = problem.gait_params.duration
+    t = np.linspace(0.0, T, 201)
+    touching = np.array([name in problem.gait.mode_at(tk).contacts for tk in t])
+    k_end = int(np.argmin(np.abs(t - t_end)))
+    k0 = k_end
+    while k0 > 0 and touching[k0 - 1]:
+        k0 -= 1
+    B0, B1, _ = problem.basis.matrices(t[k0:k_end + 1])
+    P = problem.control_points(x)
+    q, v, _ = problem.cmap.to_pinocchio(B0 @ P, B1 @ P, B1 @ P)
+    model, data, fid = problem.model, problem.model.createData(), problem.frames[name]
+    speed = []
+    for qk, vk in zip(q, v):
+        pin.forwardKinematics(model, data, qk, vk)
+        speed.append(np.hypot(*pin.getFrameVelocity(model, data, fid, pin.LOCAL_WORLD_ALIGNED).linear[:2]))
+    assert total["refine_at"] == pytest.approx(t[k0 + int(np.argmax(speed))])
+    assert t[k0] <= total["refine_at"] < t_end   # this start slides fastest before its contact ends
+    # the other checks ask for a node at their worst value's time
+    for c in audit["checks"]:
+        if c["name"] != "contact_slip_total" and c["where"] is not None:
+            assert c["refine_at"] == c["where"][-1]
+
+
 def test_the_striking_foot_lands_unloaded_on_a_grid_refined_at_the_events():
     from gaitkit.walking.problem import EVENT_NODES
 

@@ -63,7 +63,11 @@ SMALL = {"paper": WalkingSettings(formulation="paper", control_points=5, nodes_p
          "physical": WalkingSettings(formulation="physical", control_points=6, nodes_per_interval=2),
          # two spline pieces per contact phase: accelerations and ground force symmetric, the
          # striking foot unloaded, extra nodes at the events
-         "physical_c2": WalkingSettings(formulation="physical", control_points=9, nodes_per_interval=2)}
+         "physical_c2": WalkingSettings(formulation="physical", control_points=9, nodes_per_interval=2),
+         # check nodes inside double support and both single-support modes: the contacting
+         # points' speed bounded there
+         "physical_check": WalkingSettings(formulation="physical", control_points=6, nodes_per_interval=2,
+                                           check_nodes=(0.13, 0.47, 0.83))}
 
 
 @pytest.fixture(scope="module", params=list(SMALL))
@@ -83,12 +87,12 @@ def trial_point(small_problem):
 
 BLOCKS = ["torque", "zmp", "contact", "clearance", "arm_leg", "self_avoidance", "placement", "vertical_grf",
           "symmetry_q", "symmetry_v", "knee_mid_swing", "balance", "foot_load", "foot_cop", "friction",
-          "symmetry_a", "grf_symmetry"]
-PHYSICAL = ("physical", "physical_c2")
+          "symmetry_a", "grf_symmetry", "stance_slip"]
+PHYSICAL = ("physical", "physical_c2", "physical_check")
 #: the SMALL problems that have a block's rows (all of them where not named)
 ONLY = {"zmp": ("paper",), "placement": ("paper",), "balance": PHYSICAL, "foot_load": PHYSICAL,
         "foot_cop": PHYSICAL, "friction": PHYSICAL, "symmetry_a": ("physical_c2",),
-        "grf_symmetry": ("physical_c2",)}
+        "grf_symmetry": ("physical_c2",), "stance_slip": ("physical_check",)}
 
 
 @pytest.fixture(scope="module")

@@ -132,7 +132,10 @@ def audit_step(problem: WalkingProblem, x: np.ndarray, n_samples: int = 201) -> 
     -------
     dict with ``samples`` (int), ``passed`` (bool), ``failed`` (names of the failed checks) and
     ``checks``: one dict per check with ``name, value, limit, unit, passed, where`` (the point
-    or DOF and the time of the worst value) -- plain JSON data.
+    or DOF and the time of the worst value) and ``refine_at``, the time (s) at which a node would
+    act on the check: the time of the worst value, except for ``contact_slip_total``, whose worst
+    path is reached where the contact ends (often at an event, already a node), so there it is the
+    time of the point's fastest slip over that contact -- plain JSON data.
     """
     if n_samples < 200:
         raise ValueError(f"the audit needs at least 200 samples, got {n_samples!r}")
@@ -147,14 +150,14 @@ def audit_step(problem: WalkingProblem, x: np.ndarray, n_samples: int = 201) -> 
     bw = problem.body_weight
     half = problem.skeleton.foot_width / 2
     tmax = problem.tau_max
-    worst = {name: (-math.inf if name != "foot_pulling" else math.inf, None) for name in LIMITS}
+    worst = {name: (-math.inf if name != "foot_pulling" else math.inf, None, None) for name in LIMITS}
     slip_path = {name: 0.0 for name in FOOT_POINTS}
-    slip_worst = {name: 0.0 for name in FOOT_POINTS}
+    slip_peak = {name: (-1.0, 0.0) for name in FOOT_POINTS}  # fastest slip of the current contact, time
     prev_touch = {name: None for name in FOOT_POINTS}
 
-    def keep(name, value, where, lower=False):
+    def keep(name, value, where, lower=False, at=None):
         if (value < worst[name][0]) if lower else (value > worst[name][0]):
-            worst[name] = (float(value), where)
+            worst[name] = (float(value), where, where[-1] if at is None else at)
 
     for k, tk in enumerate(t):
         mode = problem.gait.mode_at(tk)  # the contacts
@@ -183,13 +186,17 @@ def audit_step(problem: WalkingProblem, x: np.ndarray, n_samples: int = 201) -> 
                 keep("contact_height", abs(pos[name][2]), [name, float(tk)])
                 speed = float(np.hypot(*vel[name][:2]))
                 keep("contact_slip_speed", speed, [name, float(tk)])
+                if speed > slip_peak[name][0]:
+                    slip_peak[name] = (speed, float(tk))
                 if prev_touch[name] is not None:
                     slip_path[name] += 0.5 * (prev_touch[name] + speed) * dt
-                    keep("contact_slip_total", slip_path[name], [name, float(tk)])
+                    # a node helps where the point slides fastest, not where the path ends
+                    keep("contact_slip_total", slip_path[name], [name, float(tk)], at=slip_peak[name][1])
                 prev_touch[name] = speed
             else:
                 prev_touch[name] = None
                 slip_path[name] = 0.0
+                slip_peak[name] = (-1.0, 0.0)
         # ZMP in the support polygon of the touching points, where a ZMP exists
         if r.wrench[2] > LOADED_BW * bw:
             poly = _polygon([pos[c] for c in dyn.contacts], half)
@@ -207,12 +214,12 @@ def audit_step(problem: WalkingProblem, x: np.ndarray, n_samples: int = 201) -> 
     keep("foot_load_jump", jump, where)
     checks = []
     for name, limit in LIMITS.items():
-        value, where = worst[name]
+        value, where, at = worst[name]
         if not math.isfinite(value):
             value = 0.0 if where is None else float(value)
         passed = value >= limit - PULL_TOLERANCE_BW if name == "foot_pulling" else value <= limit
         checks.append({"name": name, "value": value, "limit": limit, "unit": UNITS[name], "passed": bool(passed),
-                       "where": where})
+                       "where": where, "refine_at": float(at) if isinstance(at, (int, float)) else None})
     failed = [c["name"] for c in checks if not c["passed"]]
     return {"samples": int(n_samples), "passed": not failed, "failed": failed, "checks": checks}
 

@@ -94,6 +94,11 @@ LOAD_ROW_SCALE = 100.0
 #: zero in between (measured: -1.75e-4 BW at t = 0.098 s before the foot-flat node, failing the
 #: audit's foot_pulling check); three extra nodes (3 ms apart) hold it on the audit's grid.
 EVENT_NODES = 3
+#: Horizontal speed (m/s) a point in contact may have at a check node (``WalkingSettings.check_nodes``)
+#: between the knots that hold it: a fifth of the audit's slip-speed limit (0.05 m/s; 2 mm over a
+#: 0.2 s contact).  The knots hold the contacts by equalities; more equalities inside one spline
+#: piece are nearly dependent on those (see ``contact_nodes``), so a check node bounds the speed.
+CHECK_NODE_SLIP = 0.01
 #: Smoothing scale of the vertical force in the per-foot share of the horizontal force, body
 #: weights (:class:`gaitkit.dynamics.grf.FootLines`): negligible at the loads of walking (the share
 #: differs from Fz_B / Fz by < 3e-5 at Fz >= 1 BW) and positive at any trial point.
@@ -191,7 +196,8 @@ class WalkingSettings:
         Measurements: ``docs/physical_formulation.md``, "Acceleration regularisation".
     check_nodes : physical formulation: more nodes, as fractions of the step in (0, 1), that
         carry the constraint rows of a node but no quadrature weight, so the objective is
-        unchanged.  :func:`gaitkit.walking.solve.predict_walking` adds them where the dense
+        unchanged; there each point in contact also has its horizontal speed bounded by
+        :data:`CHECK_NODE_SLIP` (``stance_slip`` rows; the knots hold the contacts).  :func:`gaitkit.walking.solve.predict_walking` adds them where the dense
         audit of a converged solve fails between the nodes, and solves again (``refinement``
         in ``result.json``); default none.
     """
@@ -407,6 +413,8 @@ class WalkingProblem:
         self.quadrature_nodes = self.t_nodes
         if s.check_nodes:
             self.t_nodes = np.unique(np.concatenate([self.t_nodes, T * np.asarray(s.check_nodes)]))
+        #: the check nodes among the nodes (no quadrature weight; contact points' speed bounded)
+        self.check_node_mask = ~np.isin(self.t_nodes, self.quadrature_nodes)
         n_nodes = self.t_nodes.size
         self.B0, self.B1, self.B2 = self.basis.matrices(self.t_nodes)
         self.modes = [self.gait.mode_at(t) for t in self.t_nodes]
@@ -730,6 +738,14 @@ class WalkingProblem:
                     ups.append(np.full(1, np.inf))
                     kind = "stance_height" if name in held else "clearance"
                     labs.append(f"{kind}@{k}:{name}")
+                    if name in held and self.check_node_mask[k]:
+                        # a check node between the knots: the point's horizontal speed is bounded
+                        vals.append(vel[name][:2])
+                        contact_rows.append((len(jacs), dvel_dq[name][:2], dvel_dv[name][:2]))
+                        jacs.append(None)
+                        lows.append(np.full(2, -CHECK_NODE_SLIP))
+                        ups.append(np.full(2, CHECK_NODE_SLIP))
+                        labs += [f"stance_slip@{k}:{name}:{w}" for w in ("vx", "vy")]
             if contact_rows:
                 cj = self._node_jacobian(k, np.vstack([c_[1] for c_ in contact_rows]),
                                          np.vstack([c_[2] for c_ in contact_rows]),

@@ -306,8 +306,8 @@ REFINEMENT_ROUNDS = 2
 def _refine_on_audit(problem: WalkingProblem, x: np.ndarray, *, restarts: int, tol: float, solver, sqp_settings,
                      callback, verbose):
     """Where the dense audit of a converged solve fails, add a check node (constraint rows, no
-    quadrature weight: ``WalkingSettings.check_nodes``) at the time of each failed check's worst
-    value and solve again from the solution; at most :data:`REFINEMENT_ROUNDS` rounds.  A round
+    quadrature weight: ``WalkingSettings.check_nodes``) at each failed check's ``refine_at`` (the
+    time of its worst value; for the slip path, of the fastest slip) and solve again from the solution; at most :data:`REFINEMENT_ROUNDS` rounds.  A round
     is kept only when its solve converges (else the previous solution stays, and the round is
     recorded as not kept).
 
@@ -323,9 +323,8 @@ def _refine_on_audit(problem: WalkingProblem, x: np.ndarray, *, restarts: int, t
     for _ in range(REFINEMENT_ROUNDS):
         if audit["passed"]:
             break
-        times = sorted({float(c["where"][-1]) for c in audit["checks"]
-                        if not c["passed"] and isinstance(c.get("where"), list) and c["where"]
-                        and isinstance(c["where"][-1], (int, float))})
+        times = sorted({float(c["refine_at"]) for c in audit["checks"]
+                        if not c["passed"] and c.get("refine_at") is not None})
         new = [t for t in times if 0 < t < T and np.min(np.abs(problem.t_nodes - t)) > 1e-6 * T]
         if not new:
             break
