@@ -197,9 +197,10 @@ class WalkingSettings:
     check_nodes : physical formulation: more nodes, as fractions of the step in (0, 1), that
         carry the constraint rows of a node but no quadrature weight, so the objective is
         unchanged; there each point in contact also has its horizontal speed bounded by
-        :data:`CHECK_NODE_SLIP` (``stance_slip`` rows; the knots hold the contacts).  :func:`gaitkit.walking.solve.predict_walking` adds them where the dense
-        audit of a converged solve fails between the nodes, and solves again (``refinement``
-        in ``result.json``); default none.
+        :data:`CHECK_NODE_SLIP` (``stance_slip`` rows; the knots hold the contacts).
+        :func:`gaitkit.walking.solve.predict_walking` adds them where the dense audit of a
+        converged solve fails between the nodes, and solves again (``refinement`` in
+        ``result.json``); default none.
     """
 
     formulation: str = "physical"

@@ -307,9 +307,9 @@ def _refine_on_audit(problem: WalkingProblem, x: np.ndarray, *, restarts: int, t
                      callback, verbose):
     """Where the dense audit of a converged solve fails, add a check node (constraint rows, no
     quadrature weight: ``WalkingSettings.check_nodes``) at each failed check's ``refine_at`` (the
-    time of its worst value; for the slip path, of the fastest slip) and solve again from the solution; at most :data:`REFINEMENT_ROUNDS` rounds.  A round
-    is kept only when its solve converges (else the previous solution stays, and the round is
-    recorded as not kept).
+    time of its worst value; for the slip path, of the fastest slip) and solve again from the
+    solution; at most :data:`REFINEMENT_ROUNDS` rounds.  A round is kept only when its solve
+    converges (else the previous solution stays, and the round is recorded as not kept).
 
     Returns ``(problem, x, audit, refinement, phases, interrupted)``: the problem and point of
     the result, its audit, one record per round (``failed`` checks, ``times_s`` of the nodes
