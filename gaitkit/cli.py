@@ -259,7 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_model)
 
     from .walking.problem import FORMULATIONS
-    from .walking.solve import SOLVERS, WALKING_ITERATIONS_PER_RUN
+    from .walking.solve import SOLVERS, WALKING_ITERATIONS_PER_RUN, WALKING_RESTARTS
 
     w = sub.add_parser("walk", help="predict one symmetric walking step and write a result directory")
     w.add_argument("--speed", type=_positive_float("--speed"), default=1.2, help="walking speed V in m/s (default %(default)s)")
@@ -287,7 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "effort is kept (default %(default)s)")
     w.add_argument("--max-iterations", type=int, default=None,
                    help="SQP iterations per run before a restart from the best iterate (default "
-                        f"{WALKING_ITERATIONS_PER_RUN}; up to 6 restarts)")
+                        f"{WALKING_ITERATIONS_PER_RUN}; up to {WALKING_RESTARTS} restarts)")
     w.add_argument("--backpack", default=None, help="backpack load, e.g. 20lb or 9kg (default none)")
     w.add_argument("--freeze", type=_dof_names, default=(), metavar="DOF[,DOF...]",
                    help="further DOFs held at their neutral angle, comma-separated, e.g. "

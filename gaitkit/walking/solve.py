@@ -38,6 +38,13 @@ RESTARTABLE = ("max_iterations", "line_search_failure")
 #: one saved feasible point, four starts (an ad-hoc harness, figures in the issue #4 notes), median 20.3 s with runs of 50, 15.0 s with 100, 14.2 s
 #: with 200 (default grid: 8.6 / 8.9 s).
 WALKING_ITERATIONS_PER_RUN = 100
+#: Restarts from the best iterate after a run stops on its iteration limit or a line-search failure
+#: (walking default).  With 6, starts 1 and 2 of the basin bench (``scripts/bench_robustness.py``)
+#: stopped at their budgets (809 and 900 iterations; best iterates 0.1522 and 0.1568, audits
+#: passed); with more they converged, start 1 in its 8th restart (917 iterations, 0.1439), start 2
+#: in its 7th (982 iterations, 0.1526).  Solves that converge within 6 restarts are unchanged;
+#: one that does not converge runs up to four runs more before it returns its best iterate.
+WALKING_RESTARTS = 10
 
 
 def walking_sqp_settings(**changes):
@@ -100,7 +107,8 @@ def _count_active(problem: WalkingProblem, x, tol: float = 1e-3) -> int:
 def predict_walking(gait: GaitParameters | None = None, settings: WalkingSettings | None = None, *,
                     solver: str = "sqp", x0: np.ndarray | None = None, feasibility_first: bool = True,
                     sqp_settings=None, verbose: bool = True, callback=None, n_samples: int = 101,
-                    restarts: int = 6, starts: int = 1, start_spread: float = 0.01, perturb=None) -> WalkResult:
+                    restarts: int = WALKING_RESTARTS, starts: int = 1, start_spread: float = 0.01,
+                    perturb=None) -> WalkResult:
     """Solve the one-step walking problem and return the result in memory.
 
     Parameters
@@ -116,8 +124,9 @@ def predict_walking(gait: GaitParameters | None = None, settings: WalkingSetting
         stage (the coarse problem's, if any), e.g. to test the basin.
     restarts : how many times gaitkit's SQP is restarted from its best iterate (fresh
         quasi-Newton matrix and trust region) when it stops on the iteration limit or a
-        line-search failure.  Measured on normal walking: a run stalled at 200 iterations with
-        KKT residual 6e-3 converged in 8 iterations (1.5 s) after a restart.
+        line-search failure (default :data:`WALKING_RESTARTS`).  Measured on normal walking: a
+        run stalled at 200 iterations with KKT residual 6e-3 converged in 8 iterations (1.5 s)
+        after a restart.
     starts : independent solves (multi-start); the first from ``x0``, the others from ``x0``
         plus ``start_spread`` N(0, 1) on every free variable (radians or metres; seed 1, 2, ...)
         kept inside the bounds.  The converged solve with the lowest objective is returned
