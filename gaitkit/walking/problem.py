@@ -464,7 +464,7 @@ class WalkingProblem:
         self._check_contact_grid()
         gaps = np.diff(self.quadrature_nodes)
         self.quad_weights = np.zeros(n_nodes)  # trapezoid on the quadrature nodes, 0 at check nodes
-        self.quad_weights[np.searchsorted(self.t_nodes, self.quadrature_nodes)] = np.concatenate(
+        self.quad_weights[~self.check_node_mask] = np.concatenate(
             [[gaps[0]], gaps[1:] + gaps[:-1], [gaps[-1]]]) / 2
 
         # bounds and frozen-variable elimination
