@@ -1,17 +1,18 @@
 """Model options against measured gait: each option's walk over several starts, validated against the shipped reference.
 
-Solves normal walking (1.2 m/s, 0.6 m) per model option -- the default model, each named
-option of ``WalkingSettings`` that changes the model (not the discretisation), and the paper's
-formulation -- from ``--starts`` starts: the paper's q = 0 and the seeded perturbations of
-``scripts/bench_robustness.py`` (start k is that bench's start k).  Each result is validated
-against the shipped Rajagopal 2016 trial (``gaitkit validate``).  The problem has many local
-minima, and one option's r of the hip angle differs by 0.3 between its starts, so a single
-solve per option does not say what the option does: each row gives the median over the
-converged starts of r of hip / knee / ankle angle, of the three sagittal moments, of the
-vertical and fore-aft GRF and of the pelvis tilt / obliquity / rotation ranges as multiples of
-the measured ones (left limb), with the range of the objective and how many starts converged
-and passed the audit; the q = 0 solve's figures are printed as well.  The README's table of
-model options comes from this bench.
+Solves normal walking (1.2 m/s, 0.6 m) per model option -- the default model, each named option
+of ``WalkingSettings`` that changes the model (not the discretisation), the paper's
+formulation, and two diagnostic rows that hold the pelvis level (in pitch; in pitch and roll)
+to measure what its predicted motion costs the fit -- from ``--starts`` starts: the paper's
+q = 0 and the seeded perturbations of ``scripts/bench_robustness.py`` (start k is that bench's
+start k). Each result is validated against the shipped Rajagopal 2016 trial (``gaitkit
+validate``). The problem has many local minima, and one option's r of the hip angle differs by
+0.3 between its starts, so a single solve per option does not say what the option does: each
+row gives the median over the converged starts of r of hip / knee / ankle angle, of the three
+sagittal moments, of the vertical and fore-aft GRF and of the pelvis tilt / obliquity /
+rotation ranges as multiples of the measured ones (left limb), with the range of the objective
+and how many starts converged and passed the audit; the q = 0 solve's figures are printed as
+well. The README's table of model options comes from this bench.
 
     python scripts/bench_models.py [--only NAME ...] [--starts 5] [--jobs 1] [--work DIR]
 
@@ -51,6 +52,11 @@ MODELS = (
      {"freeze": ("lumbar_extension", "upperthoracic_extension")}),
     ("paper", "the paper's formulation as published (Xiang et al. 2009): formulation='paper'",
      {"formulation": "paper"}),
+    # diagnostics, not models: what the predicted pelvis motion buys the effort and costs the fit
+    ("pelvis-pitch-held", "diagnostic: the pelvis held level in pitch, freeze=('pelvis_tilt',)",
+     {"freeze": ("pelvis_tilt",)}),
+    ("pelvis-held", "diagnostic: the pelvis held level in pitch and roll, freeze=('pelvis_tilt', 'pelvis_list')",
+     {"freeze": ("pelvis_tilt", "pelvis_list")}),
 )
 
 
@@ -135,13 +141,13 @@ def main(argv=None) -> int:
 
     def line(label, lo, hi, passed, r):
         obj = f"{lo:.4f}-{hi:.4f}" if hi > lo else f"{lo:.4f}"
-        return (f"{label:<16} {obj:>13}  {passed:>6} {'/'.join(f'{r[k]:.2f}' for k in angles):>17} "
+        return (f"{label:<18} {obj:>13}  {passed:>6} {'/'.join(f'{r[k]:.2f}' for k in angles):>17} "
                 f"{'/'.join(f'{r[k]:.2f}' for k in moments):>17} {r['grf_vert_BW']:>6.2f} {r['grf_ap_BW']:>6.2f}  "
                 f"{'/'.join(f'{r[k]:.1f}' for k in RANGES)}")
 
     print()
     print(f"median over the converged starts of {args.starts} (start 0 = q = 0); passed = converged and audit passed:")
-    print(f"{'option':<16} {'objective':>13}  {'passed':>6} {'r hip/knee/ankle':>17} {'r moments h/k/a':>17} "
+    print(f"{'option':<18} {'objective':>13}  {'passed':>6} {'r hip/knee/ankle':>17} {'r moments h/k/a':>17} "
           f"{'r vGRF':>6} {'r AP':>6}  pelvis ranges x measured (tilt/obliquity/rotation)")
     for name, lo, hi, passed, r, first in rows:
         print(line(name, lo, hi, passed, r))
