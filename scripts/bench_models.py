@@ -17,7 +17,8 @@ well. The README's table of model options comes from this bench.
     python scripts/bench_models.py [--only NAME ...] [--starts 5] [--jobs 1] [--work DIR]
 
 Exit status 1 when a start of an option of the physical formulation does not converge or fails
-its audit (the paper's formulation is reported as it is: it is not expected to pass).
+its audit (the paper's formulation and the diagnostic rows are reported as they are: they are
+not expected to pass).
 """
 
 from __future__ import annotations
@@ -52,12 +53,14 @@ MODELS = (
      {"freeze": ("lumbar_extension", "upperthoracic_extension")}),
     ("paper", "the paper's formulation as published (Xiang et al. 2009): formulation='paper'",
      {"formulation": "paper"}),
-    # diagnostics, not models: what the predicted pelvis motion buys the effort and costs the fit
+    # diagnostics (DIAGNOSTICS), not models: what the predicted pelvis motion costs the fit
     ("pelvis-pitch-held", "diagnostic: the pelvis held level in pitch, freeze=('pelvis_tilt',)",
      {"freeze": ("pelvis_tilt",)}),
     ("pelvis-held", "diagnostic: the pelvis held level in pitch and roll, freeze=('pelvis_tilt', 'pelvis_list')",
      {"freeze": ("pelvis_tilt", "pelvis_list")}),
 )
+#: rows that measure, not model: reported as they come, like the paper's formulation
+DIAGNOSTICS = ("pelvis-pitch-held", "pelvis-held")
 
 
 def _row(figures: list[dict]) -> dict:
@@ -76,7 +79,7 @@ def solve_start(name: str, changes: dict, seed: int, work: Path) -> dict:
     return {"name": name, "seed": seed, "wall": wall, "success": s["success"], "status": s["status"],
             "iterations": s["iterations"], "objective": s["objective"], "size": s["problem"],
             "audit_passed": audit["passed"], "audit_failed": list(audit["failed"]),
-            "physical": settings.formulation == "physical",
+            "must_pass": settings.formulation == "physical" and name not in DIAGNOSTICS,
             "figures": validation_figures(out) if s["success"] else None}
 
 
@@ -125,7 +128,7 @@ def main(argv=None) -> int:
     failed, rows = 0, []
     for name, _, _ in chosen:
         runs = [results[name, seed] for seed in range(args.starts)]
-        failed += sum(r["physical"] and not (r["success"] and r["audit_passed"]) for r in runs)
+        failed += sum(r["must_pass"] and not (r["success"] and r["audit_passed"]) for r in runs)
         ok = [r for r in runs if r["success"]]
         if not ok:
             print(f"{name}: no start converged")

@@ -170,8 +170,8 @@ def test_the_audit_finds_a_foot_point_out_of_contact_below_the_ground(drop):
     check = next(c for c in audit["checks"] if c["name"] == "ground_penetration")
     name, t_worst = check["where"]
     assert name not in problem.gait.mode_at(t_worst).contacts
-    B0, B1, _ = problem.basis.matrices(np.array([t_worst]))
-    q, _, _ = problem.cmap.to_pinocchio(B0 @ P, B1 @ P, B1 @ P)
+    B0, B1, B2 = problem.basis.matrices(np.array([t_worst]))
+    q, _, _ = problem.cmap.to_pinocchio(B0 @ P, B1 @ P, B2 @ P)
     data = problem.model.createData()
     pin.framesForwardKinematics(problem.model, data, q[0])
     assert check["value"] == pytest.approx(-data.oMf[problem.frames[name]].translation[2], abs=1e-12)

@@ -18,6 +18,7 @@ import pytest
 
 from gaitkit.model.dofs import DOF_NAMES
 from gaitkit.walking.gait import GaitParameters, polygon_halfplanes
+from gaitkit.walking.audit import LIMITS
 from gaitkit.model.mirror import mirror_coordinates
 from gaitkit.model.pinocchio_model import create_data, frame_id
 from gaitkit.outputs.results import load_result, save_result
@@ -342,7 +343,7 @@ def test_default_physical_solve_converges_with_feet_pushing_from_under_themselve
     # the dense audit passes as a whole (every check, not a chosen few)
     audit = res.summary["audit"]
     assert audit["passed"] and not audit["failed"], audit["failed"]
-    assert all(c["passed"] for c in audit["checks"]) and len(audit["checks"]) == 10
+    assert all(c["passed"] for c in audit["checks"]) and len(audit["checks"]) == len(LIMITS)
     # the striking foot lands unloaded and the rear foot goes on carrying the stance foot's load
     rear, front = problem.gait.mode_at(0.0).support
     side = {"l": "grf_left", "r": "grf_right"}
