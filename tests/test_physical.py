@@ -214,6 +214,29 @@ def test_the_audit_asks_for_a_node_where_a_contact_slides_fastest():
             assert c["refine_at"] == c["where"][-1]
 
 
+def test_the_solver_tolerance_on_the_load_rows_is_inside_the_audit_tolerance():
+    """A load row active at the solution ends within the solver's feasibility tolerance of zero on
+    either side; in the rows' unit that must be a pull the audit calls zero."""
+    from gaitkit.walking.audit import PULL_TOLERANCE_BW
+    from gaitkit.walking.problem import LOAD_ROW_SCALE
+    from gaitkit.walking.solve import walking_sqp_settings
+
+    problem = WalkingProblem(GaitParameters(), WalkingSettings())
+    rows = [i for i, lab in enumerate(problem.constraint_labels) if lab.startswith("foot_load@")]
+    assert rows
+    ev = problem.evaluate(problem.initial_guess())
+    # the two feet's rows of a double-support node add up to the node's vertical ground force,
+    # in units of body weight / LOAD_ROW_SCALE
+    by_node = {}
+    for i in rows:
+        by_node.setdefault(int(problem.constraint_labels[i].split("@")[1].split(":")[0]), []).append(i)
+    assert all(len(v) == 2 for v in by_node.values())
+    for k, (a, b) in by_node.items():
+        fz = ev.nodes["wrench"][k][2] / problem.body_weight
+        assert (ev.constraints[a] + ev.constraints[b]) / LOAD_ROW_SCALE == pytest.approx(fz, rel=1e-9, abs=1e-12)
+    assert walking_sqp_settings().tol_feasibility / LOAD_ROW_SCALE < PULL_TOLERANCE_BW
+
+
 def test_the_striking_foot_lands_unloaded_on_a_grid_refined_at_the_events():
     from gaitkit.walking.problem import EVENT_NODES
 

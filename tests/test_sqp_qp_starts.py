@@ -105,3 +105,30 @@ def test_elastic_qps_are_solved_cold():
         H, g, c * 1.1, J, np.zeros(20), rho=10.0, mode="l1")
     np.testing.assert_allclose(steps[1].d, fresh.d, atol=1e-7)
     assert steps[1].iterations == fresh.iterations      # a cold start: the same solve
+
+
+def test_only_a_solution_warm_starts_the_next_solve():
+    """After a solve that did not end solved the next one starts cold (the same solve as a fresh
+    QP object's); after a solution it starts from that solution."""
+    n = 6
+    H, g, A, bad = _contradictory_qp(n)
+    good = np.array([1.0, 1.0])                  # the same rows, consistent
+    g = np.linspace(-1.0, 1.0, n)
+    box = (np.full(n, -10.0), np.full(n, 10.0))
+    none = (None, None, None)
+    settings = SQPSettings(qp_max_iterations=50)
+    holder = _Holder(n, 2, 0, settings)
+    failed = holder.run(H, g, A, bad, *none, *box, cold=True)
+    assert "PRIMAL_INFEASIBLE" in str(failed.info.status)
+    after_failure = holder.run(H, g, A, good, *none, *box)
+    assert not holder.warm
+    fresh = _Holder(n, 2, 0, settings).run(H, g, A, good, *none, *box, cold=True)
+    assert "SOLVED" in str(after_failure.info.status)
+    assert after_failure.info.iter == fresh.info.iter
+    np.testing.assert_array_equal(after_failure.x, fresh.x)
+    holder.run(H, 1.01 * g, A, good, *none, *box)
+    assert holder.warm                           # the previous solve ended solved
+    # a re-solve with new right-hand sides follows the same rule
+    holder.rerun_vectors(bad, None, None)
+    holder.run(H, g, A, good, *none, *box)
+    assert not holder.warm

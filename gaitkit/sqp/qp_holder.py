@@ -32,6 +32,11 @@ BACKEND = proxsuite.proxqp.dense.DenseBackend.PrimalDualLDLT
 #: proximal and penalty parameters reset.  On a walking-sized problem it needed 114 QP
 #: iterations where keeping the parameters (WARM_START_WITH_PREVIOUS_RESULT) needed 290 (they
 #: suit the old QP only); the equality-constrained guess of a cold start needed more still.
+#: Only a solution is a guess: after a solve that did not end solved (primal infeasible, at its
+#: iteration limit) the next solve starts cold.  Warm-started from a primal-infeasibility
+#: verdict's iterate, the reduced normal QP of a walking solve ran to its iteration limit (3874
+#: ProxQP iterations, 23 ms each: 81 s for one QP) where a cold start of the same QP solved in
+#: 110 iterations (0.12 s); ``docs/physical_formulation.md``, "Warm starts from a solution only".
 NEXT_GUESS = IG.COLD_START_WITH_PREVIOUS_RESULT
 
 
@@ -80,21 +85,25 @@ class Holder:
         qp = self.qp
         if cold:
             qp.settings.initial_guess = IG.EQUALITY_CONSTRAINED_INITIAL_GUESS
-        self.warm = (self.initialised and not cold
-                     and self.next_guess != IG.EQUALITY_CONSTRAINED_INITIAL_GUESS)
+        self.warm = self.initialised and qp.settings.initial_guess != IG.EQUALITY_CONSTRAINED_INITIAL_GUESS
         if not self.initialised:
             qp.init(H, g, A, b, C, l, u, lb, ub)
             self.initialised = True
         else:
             # Ruiz equilibration recomputed for the new matrices at every update
             qp.update(H, g, A, b, C, l, u, lb, ub, update_preconditioner=True)
+        return self._solve()
+
+    def _solve(self):
+        """ProxQP's solve; the next one starts from this result only if it is a solution."""
+        qp = self.qp
         qp.solve()
-        qp.settings.initial_guess = self.next_guess
+        solved = qp.results.info.status == OUT.PROXQP_SOLVED
+        qp.settings.initial_guess = self.next_guess if solved else IG.EQUALITY_CONSTRAINED_INITIAL_GUESS
         return qp.results
 
     def rerun_vectors(self, b, l, u, g=None):
         """Re-solve with new constraint right-hand sides (and gradient ``g``; None: kept),
         same matrices."""
         self.qp.update(g=g, b=b, l=l, u=u, update_preconditioner=False)
-        self.qp.solve()
-        return self.qp.results
+        return self._solve()

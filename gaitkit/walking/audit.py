@@ -75,8 +75,8 @@ UNITS = {"zmp_outside_support": "m", "torque_ratio": "", "contact_height": "m", 
          "friction_required": "", "foot_load_jump": "BW"}
 #: a foot is taken as loaded (COP and friction defined) above this vertical force (body weights)
 LOADED_BW = 0.01
-#: tolerance of the ``foot_pulling`` check, body weights: numerically zero (0.08 N for 80 kg), ten
-#: times the solver's feasibility tolerance on the load rows (1e-5 BW: rows in per cent of body
+#: tolerance of the ``foot_pulling`` check, body weights: numerically zero (0.08 N for 80 kg), twice
+#: the solver's feasibility tolerance on the load rows (5e-5 BW: rows in twentieths of body
 #: weight, :data:`gaitkit.walking.problem.LOAD_ROW_SCALE`).  A foot whose load bound
 #: is active ends within rounding of zero on either side: measured -2.1e-6 BW at the heel-strike
 #: node with the 80 lb pack; the former 1e-6 failed that step's audit on rounding alone

@@ -82,12 +82,16 @@ MIN_FZ = 0.05  # body weights: least vertical ground force, keeps the ZMP define
 #: Redfern et al. 2001, Ergonomics 44(13):1138-1166); 0.5 is a dry shoe-floor value below most
 #: measured ones (assumed, conservative), so it binds only on motions people would slip in.
 MU_FRICTION = 0.5
-#: Unit of the double-support load rows (``foot_load``, Fz_A, Fz_B >= 0): per cent of body weight.
-#: The solver's absolute feasibility tolerance (1e-3 in row units) then means 1e-5 BW, inside the
+#: Unit of the double-support load rows (``foot_load``, Fz_A, Fz_B >= 0): 1/20 of body weight.
+#: The solver's absolute feasibility tolerance (1e-3 in row units) then means 5e-5 BW, inside the
 #: audit's ``foot_pulling`` tolerance of 1e-4 BW (:data:`gaitkit.walking.audit.PULL_TOLERANCE_BW`);
 #: in body weights the rows could end 1e-3 BW below zero at an active load row (the rear foot
-#: at heel strike) and fail the audit while the solve converged.
-LOAD_ROW_SCALE = 100.0
+#: at heel strike) and fail the audit while the solve converged.  In per cent of body weight
+#: (100, before) the load rows pinned at zero at the events were the rows that kept the effort
+#: phase's iterates outside the tolerance (4e-3 to 2e-2 in row units: 0.03-0.15 N) for a hundred
+#: iterations and more: the default walk converged in 348 iterations, against 171 with 20;
+#: ``docs/physical_formulation.md``, "The load rows' unit and the effort phase's tail".
+LOAD_ROW_SCALE = 20.0
 #: Extra nodes in each knot interval next to a node where a foot's load is pinned at zero (the
 #: striking foot at heel strike, the rear foot at foot flat), equally spaced.  A load pinned at
 #: zero at a node, with ``Fz >= 0`` only at the next node 12.5 ms away, let the load dip below
@@ -837,7 +841,7 @@ class WalkingProblem:
     def _balance_rows(self, k: int) -> list[tuple]:
         """The balance rows of the physical formulation at node k as linear maps on the ground
         wrench ``W`` (6,): ``(name, A, lower, upper, labels)`` with the rows ``A @ W / BW`` in body
-        weights (times metres for moments; the load rows in per cent of body weight,
+        weights (times metres for moments; the load rows in twentieths of body weight,
         :data:`LOAD_ROW_SCALE`) -- constant, built once per problem.
 
         Single support: the COP (= ZMP) inside the stance foot's polygon, ``G N - h Fz <= 0``
