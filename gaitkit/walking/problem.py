@@ -89,7 +89,8 @@ MU_FRICTION = 0.5
 #: at heel strike) and fail the audit while the solve converged.  In per cent of body weight
 #: (100, before) the load rows pinned at zero at the events were the rows that kept the effort
 #: phase's iterates outside the tolerance (4e-3 to 2e-2 in row units: 0.03-0.15 N) for a hundred
-#: iterations and more: the default walk converged in 348 iterations, against 171 with 20;
+#: iterations and more: from q = 0 the walk took 348 iterations, and 171 with 1/20 BW (the code
+#: otherwise the same);
 #: ``docs/physical_formulation.md``, "The load rows' unit and the effort phase's tail".
 LOAD_ROW_SCALE = 20.0
 #: Extra nodes in each knot interval next to a node where a foot's load is pinned at zero (the
