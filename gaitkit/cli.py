@@ -112,11 +112,12 @@ def _cmd_walk(args: argparse.Namespace) -> int:
                                passive_moments=args.passive_moments,
                                acceleration_weight=args.acceleration_weight,
                                activation_time_constant=args.activation_time_constant,
-                               strength=args.strength)
+                               strength=args.strength, trailing_contact=args.trailing_contact)
     # validate everything that can be validated before the solve
     from gaitkit.model.skeleton import REFERENCE_HEIGHT, REFERENCE_MASS
 
-    GaitModel(gait, build_skeleton(args.height or REFERENCE_HEIGHT, args.mass or REFERENCE_MASS))
+    GaitModel(gait, build_skeleton(args.height or REFERENCE_HEIGHT, args.mass or REFERENCE_MASS),
+              settings.trailing_contact)
     sqp_settings = None
     if args.solver == "sqp" and args.max_iterations is not None:
         from .walking.solve import walking_sqp_settings
@@ -314,6 +315,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="joint strengths that normalise the effort and bound the torques: symmetric (one per DOF, "
                         "the paper's; default) or anderson2007 (hip, knee and ankle flexion strengths by direction, "
                         "Anderson, Madigan & Nussbaum 2007)")
+    w.add_argument("--trailing-contact", choices=("rocker", "toe"), default=None,
+                   help="the trailing foot in double support: rocker (rolls over its forefoot, then its toe: ball "
+                        "and toe down until half-way through double support; default physical) or toe (the toe "
+                        "tip alone from heel strike, Table II of the paper; default paper)")
     w.add_argument("--height", type=_positive_float("--height"), default=None, help="subject stature in m")
     w.add_argument("--mass", type=_positive_float("--mass"), default=None, help="subject body mass in kg")
     w.add_argument("--quiet", action="store_true", help="no iteration table")

@@ -101,6 +101,11 @@ SOURCES: dict[str, str] = {
         "with a 35 ms time constant, and squared excitations are a term of the cost; squared joint "
         "accelerations another)."
     ),
+    "perry2010": (
+        "Perry J, Burnfield JM (2010). Gait Analysis: Normal and Pathological Function, 2nd ed. SLACK, "
+        "Thorofare NJ (the foot's rockers: in terminal stance the heel rises about the metatarsal heads, "
+        "which stay on the ground with the toes into pre-swing, the double support that ends at toe off)."
+    ),
     "assumed": "No study cited: an engineering choice of gaitkit, documented where it is made.",
 }
 

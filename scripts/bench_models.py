@@ -43,7 +43,10 @@ from gaitkit.walking.solve import predict_walking
 #: (name, what it is, WalkingSettings changes)
 MODELS = (
     ("default", "the default model (physical formulation, passive moments of Riener & Edrich 1999, "
-                "acceleration regularisation 1e-7, activation dynamics 35 ms)", {}),
+                "acceleration regularisation 1e-7, activation dynamics 35 ms, the trailing foot rolling over its "
+                "forefoot and toe in double support)", {}),
+    ("trailing-toe", "the trailing foot on its toe tip alone in double support: trailing_contact='toe' "
+                     "(Table II of the paper: it pushes from the toe tip from heel strike on)", {"trailing_contact": "toe"}),
     ("no-activation", "without activation dynamics: activation_time_constant=0 (the effort on the torque, "
                       "not on the excitation)", {"activation_time_constant": 0.0}),
     ("strength-by-direction", "hip, knee and ankle flexion strengths by direction: strength='anderson2007' "

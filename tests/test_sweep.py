@@ -170,6 +170,20 @@ def test_the_acceleration_weight_is_a_resolved_sweep_setting():
     assert spec.inputs()["settings"]["acceleration_weight"] == 3e-8
 
 
+def test_the_trailing_contact_is_a_resolved_sweep_setting():
+    assert SweepSpec(axes={"speed": "1.2"}).inputs()["settings"]["trailing_contact"] == "rocker"
+    paper = SweepSpec(axes={"speed": "1.2"}, settings={"formulation": "paper"})
+    assert paper.inputs()["settings"]["trailing_contact"] == "toe"
+    chosen = SweepSpec(axes={"speed": "1.2"}, settings={"trailing_contact": "toe"})
+    assert chosen.walking_settings(chosen.cases()[0]).trailing_contact == "toe"
+    with pytest.raises(SweepInputError, match="'heel'"):
+        SweepSpec(axes={"speed": "1.2"}, settings={"trailing_contact": "heel"})
+    from gaitkit.sweep.cli import spec_from_args
+
+    spec, _ = spec_from_args(parser().parse_args(["sweep", "--speed", "1.2", "--trailing-contact", "toe"]))
+    assert spec.inputs()["settings"]["trailing_contact"] == "toe"
+
+
 @pytest.mark.parametrize("argv, needle", [
     (["--speed", "1.4:1.0:0.1"], "--speed '1.4:1.0:0.1' is an empty range"),
     (["--speed", "3.5"], "speed 3.5 m/s is not walking"),

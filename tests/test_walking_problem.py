@@ -61,6 +61,9 @@ def test_support_polygons_contain_their_contact_points():
 
 SMALL = {"paper": WalkingSettings(formulation="paper", control_points=5, nodes_per_interval=2),
          "physical": WalkingSettings(formulation="physical", control_points=6, nodes_per_interval=2),
+         # the trailing foot on its toe tip alone in double support (Table II), not its forefoot
+         "physical_toe": WalkingSettings(formulation="physical", control_points=6, nodes_per_interval=2,
+                                         trailing_contact="toe"),
          # two spline pieces per contact phase: accelerations and ground force symmetric, the
          # striking foot unloaded, extra nodes at the events
          "physical_c2": WalkingSettings(formulation="physical", control_points=9, nodes_per_interval=2),
@@ -88,7 +91,7 @@ def trial_point(small_problem):
 BLOCKS = ["torque", "zmp", "contact", "clearance", "arm_leg", "self_avoidance", "placement", "vertical_grf",
           "symmetry_q", "symmetry_v", "knee_mid_swing", "balance", "foot_load", "foot_cop", "friction",
           "symmetry_a", "grf_symmetry", "stance_slip"]
-PHYSICAL = ("physical", "physical_c2", "physical_check")
+PHYSICAL = ("physical", "physical_toe", "physical_c2", "physical_check")
 #: the SMALL problems that have a block's rows (all of them where not named)
 ONLY = {"zmp": ("paper",), "placement": ("paper",), "balance": PHYSICAL, "foot_load": PHYSICAL,
         "foot_cop": PHYSICAL, "friction": PHYSICAL, "symmetry_a": ("physical_c2",),

@@ -64,7 +64,7 @@ RIGHT_RGB = (0.80, 0.30, 0.25)  # URDF material "right"
 TRUNK_RGB = (0.35, 0.35, 0.35)
 ZMP_RGB = (0.10, 0.60, 0.30)
 RAW_RGB = (0.65, 0.65, 0.65)
-MODE_RGB = {"ds_start": (0.95, 0.75, 0.20), "ss_rear": (0.30, 0.70, 0.85),
+MODE_RGB = {"ds_start": (0.95, 0.75, 0.20), "ds_toe": (0.95, 0.55, 0.20), "ss_rear": (0.30, 0.70, 0.85),
             "ss_fore": (0.55, 0.40, 0.75), "ds_end": (0.55, 0.75, 0.35)}
 
 PLOT_FILES = ("stick_diagram.png", "determinants.png", "torques.png", "grf.png", "zmp_support.png")
@@ -145,6 +145,13 @@ class ResultData:
     @property
     def body_weight(self) -> float:
         return float(self.skeleton.total_mass) * G
+
+    @property
+    def trailing_contact(self) -> str:
+        """The trailing foot's double-support contact of the solve (results written before the
+        setting existed had Table II's toe)."""
+        s = self.summary.get("inputs", {}).get("settings", {}) or {}
+        return str(s.get("trailing_contact") or "toe")
 
     @property
     def backpack_kg(self) -> float:
@@ -558,7 +565,7 @@ def fig_grf(rd: ResultData, path: Path, *, show: bool = False, st: dict | None =
 def zmp_polygon_distances(rd: ResultData) -> tuple[np.ndarray, list[str]]:
     """Per sample of the step: how far (m) the ZMP lies outside its mode's support polygon
     (negative inside) and the mode's name."""
-    gm = GaitModel(rd.gait, rd.skeleton)
+    gm = GaitModel(rd.gait, rd.skeleton, rd.trailing_contact)
     t, zmp = np.asarray(rd.step["t"]), np.asarray(rd.step["zmp"])
     dist, modes = np.zeros(len(t)), []
     for k, tk in enumerate(t):
@@ -573,20 +580,18 @@ def fig_zmp_support(rd: ResultData, path: Path, *, show: bool = False) -> Path:
     """Top view of the step: the support polygon of each contact mode and the ZMP in it."""
     from matplotlib.patches import Polygon
 
-    gm = GaitModel(rd.gait, rd.skeleton)
+    gm = GaitModel(rd.gait, rd.skeleton, rd.trailing_contact)
     zmp = np.asarray(rd.step["zmp"])
     dist, modes = zmp_polygon_distances(rd)
     fig = _new_figure(show, figsize=(11, 5.5))
     ax = fig.add_subplot(1, 1, 1)
-    from gaitkit.walking.gait import MODES
-
-    for name, mode in MODES.items():
+    for name, mode in gm.modes.items():
         poly = gm.support_polygon(mode)
         rgb = MODE_RGB[name]
         ax.add_patch(Polygon(poly, closed=True, facecolor=(*rgb, 0.22), edgecolor=rgb, lw=1.5,
                              label=f"support polygon: {name}"))
     modes_arr = np.array(modes)
-    for name in MODES:
+    for name in gm.modes:
         sel = modes_arr == name
         if sel.any():
             ax.scatter(zmp[sel, 0], zmp[sel, 1], s=14, color=MODE_RGB[name], edgecolor="0.2", linewidth=0.4,

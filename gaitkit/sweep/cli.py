@@ -57,6 +57,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="activation dynamics' time constant, s (default 0.035 physical, 0 paper)")
     s.add_argument("--strength", choices=("symmetric", "anderson2007"), default=None,
                    help="joint strengths: symmetric (default) or anderson2007 (by direction)")
+    s.add_argument("--trailing-contact", choices=("rocker", "toe"), default=None,
+                   help="trailing foot in double support: rocker (default physical) or toe (paper)")
     s.add_argument("--max-iterations", type=_int_at_least("--max-iterations"), default=None,
                    help="SQP iterations per run (default as gaitkit walk)")
     s.add_argument("--restarts", type=_int_at_least("--restarts", 0), default=None,
@@ -101,7 +103,7 @@ def spec_from_args(args) -> tuple[SweepSpec, dict]:
     settings = dict(base["settings"])
     for key in ("formulation", "control_points", "nodes_per_interval", "contact_nodes_per_interval",
                 "backpack_model", "passive_moments", "acceleration_weight", "activation_time_constant",
-                "strength", "max_iterations", "restarts"):
+                "strength", "trailing_contact", "max_iterations", "restarts"):
         if getattr(args, key) is not None:
             settings[key] = getattr(args, key)
     if args.freeze is not None:

@@ -48,7 +48,7 @@ MAX_CASES = 1_000_000
 SETTING_TYPES = {"formulation": str, "control_points": int, "nodes_per_interval": int,
                  "contact_nodes_per_interval": int, "backpack_model": str, "freeze": list,
                  "passive_moments": str, "acceleration_weight": float, "activation_time_constant": float,
-                 "strength": str, "max_iterations": int, "restarts": int}
+                 "strength": str, "trailing_contact": str, "max_iterations": int, "restarts": int}
 
 
 def model_settings(s: dict) -> dict:
@@ -59,7 +59,8 @@ def model_settings(s: dict) -> dict:
             "contact_nodes_per_interval": s.get("contact_nodes_per_interval"),
             "backpack_model": s.get("backpack_model", "point"), "freeze": tuple(s.get("freeze", ())),
             "passive_moments": s.get("passive_moments"), "acceleration_weight": s.get("acceleration_weight"),
-            "activation_time_constant": s.get("activation_time_constant"), "strength": s.get("strength")}
+            "activation_time_constant": s.get("activation_time_constant"), "strength": s.get("strength"),
+            "trailing_contact": s.get("trailing_contact")}
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 
@@ -272,6 +273,7 @@ def _check_settings(settings: dict) -> dict:
     resolved["acceleration_weight"] = ws.acceleration_weight
     resolved["activation_time_constant"] = ws.activation_time_constant
     resolved["strength"] = ws.strength
+    resolved["trailing_contact"] = ws.trailing_contact
     return resolved
 
 

@@ -172,7 +172,7 @@ def audit_step(problem: WalkingProblem, x: np.ndarray, n_samples: int = 201) -> 
         dyn = problem.dynamics_mode(tk)  # the support carrying the ground wrench
         try:
             r = two_step(model, data, q[k], v[k], a[k], mode=dyn.support, loads=problem.loads, derivatives=False,
-                         foot_lines=problem.foot_lines.get(dyn.name), zmp_required=not problem.physical)
+                         foot_lines=problem.foot_lines_at(tk, dyn), zmp_required=not problem.physical)
         except NoZMPError:  # the paper's split needs a ZMP: the ground would have to pull here
             keep("foot_pulling", -math.inf, ["no ZMP (free fall)", float(tk)], lower=True)
             continue
@@ -252,7 +252,7 @@ def _foot_loads(problem: WalkingProblem, x: np.ndarray, t: float, mode) -> dict:
     P = problem.control_points(x)
     q, v, a = problem.cmap.to_pinocchio(B0 @ P, B1 @ P, B2 @ P)
     r = two_step(problem.model, problem.data, q[0], v[0], a[0], mode=mode.support, loads=problem.loads,
-                 derivatives=False, foot_lines=problem.foot_lines.get(mode.name), zmp_required=not problem.physical)
+                 derivatives=False, foot_lines=problem.foot_lines_at(t, mode), zmp_required=not problem.physical)
     feet = _foot_wrenches(problem.model, r, mode.support)
     return {side: float(w[2]) / problem.body_weight for side, w in feet.items()}
 

@@ -18,6 +18,26 @@ response 0-10 %, mid-stance 10-30 %, terminal stance 30-50 %, pre-swing 50-60 %;
 cycle) the double support is 10 % of the cycle = 20 % of the step, so ``alpha = 0.2``, and
 mid-stance and terminal stance are equally long, so ``beta = 0.5``.  Both are overridable.
 
+The trailing foot in double support (``trailing_contact``): Table II puts it on its toe tip
+alone from heel strike (``"toe"``, the paper's formulation), so it pushes from 0.06 m (L6)
+ahead of the ball.  The physical formulation's default, ``"rocker"``, rolls it over its
+forefoot and then its toe, as the forefoot and toe rockers of Perry & Burnfield 2010
+(``perry2010``) do in terminal stance and pre-swing: the ball and toe stay on the ground from
+heel off to ``t_bo``, half-way through double support (``BALL_OFF``, assumed), while the foot's
+centre of pressure moves from the ball line to the toe line; from ``t_bo`` to toe off the toe
+alone touches, and the centre of pressure stays on its line:
+
+============  =========================  ==============================  ==============================
+``ds_start``  [0, t_bo)                  right ball and toe, left heel   split: A = right forefoot line
+                                                                         (ball at 0, toe at t_bo),
+                                                                         B = left heel
+``ds_toe``    [t_bo, alpha T)            right toe, left heel            split: A = right toe, B = left heel
+``ds_end``    t = T                      left ball and toe, right heel   the mirror of t = 0
+============  =========================  ==============================  ==============================
+
+The coarse start of the physical solve (one spline piece in double support) keeps the ball
+down through double support (``"forefoot"``, internal: no knot at ``t_bo`` to end a contact).
+
 The step width (lateral distance between the left and right foot lines) is 0.12 m (``assumed``:
 of the order of preferred step widths in level walking, e.g. Donelan, Kram & Kuo 2001).
 
@@ -64,7 +84,33 @@ MODES = {
     "ds_end": ContactMode("ds_end", ("toe_l", "heel_r"), ("toe_l", "heel_r")),
 }
 
+#: the trailing foot's contact in double support (a setting): Table II's toe, or the rocker
+TRAILING_CONTACTS = ("toe", "rocker")
+#: ball off, as a fraction of double support (assumed: the centre of pressure reaches the toe
+#: line half-way through pre-swing)
+BALL_OFF = 0.5
+
+#: the double-support modes with the trailing forefoot on the ground (the rocker's first half)
+FOREFOOT_DOUBLE_SUPPORT = {
+    "ds_start": ContactMode("ds_start", ("ball_r", "toe_r", "heel_l"), ("ball_r", "heel_l")),
+    "ds_end": ContactMode("ds_end", ("ball_l", "toe_l", "heel_r"), ("ball_l", "heel_r")),
+}
+
 FOOT_POINTS = ("heel_l", "ball_l", "toe_l", "heel_r", "ball_r", "toe_r")
+
+
+def contact_modes(trailing_contact: str = "toe") -> dict[str, ContactMode]:
+    """The contact modes by name, with the trailing foot's double-support contact
+    ``trailing_contact``: one of :data:`TRAILING_CONTACTS`, or ``"forefoot"`` (the rocker's
+    forefoot through all of double support: its coarse start)."""
+    if trailing_contact not in TRAILING_CONTACTS + ("forefoot",):
+        raise ValueError(f"trailing_contact must be one of {', '.join(TRAILING_CONTACTS)}, got {trailing_contact!r}")
+    if trailing_contact == "toe":
+        return dict(MODES)
+    modes = {**MODES, **FOREFOOT_DOUBLE_SUPPORT}
+    if trailing_contact == "rocker":
+        modes["ds_toe"] = ContactMode("ds_toe", MODES["ds_start"].contacts, MODES["ds_start"].support)
+    return modes
 
 
 @dataclass(frozen=True)
@@ -124,13 +170,19 @@ class GaitParameters:
 
 @dataclass(frozen=True)
 class GaitModel:
-    """The gait parameters bound to a skeleton: modes over time, contact targets, polygons."""
+    """The gait parameters bound to a skeleton: modes over time, contact targets, polygons.
+
+    ``trailing_contact``: the trailing foot's contact in double support, ``"toe"`` (Table II,
+    the default here) or ``"rocker"`` (see the module docstring)."""
 
     params: GaitParameters
     skeleton: Skeleton
+    trailing_contact: str = "toe"
     ground_points: dict = field(init=False)
+    modes: dict = field(init=False)
 
     def __post_init__(self):
+        object.__setattr__(self, "modes", contact_modes(self.trailing_contact))
         p, s = self.params, self.skeleton
         leg = s.pelvis_height
         if p.step_length > MAX_STEP_TO_LEG * leg:
@@ -144,7 +196,7 @@ class GaitModel:
         # ground positions of the contacting points (Eq. 35); heel at x = 0 for the left foot
         pts = {
             "heel_l": (0.0, yl), "ball_l": (ball - heel, yl), "toe_l": (toe - heel, yl),
-            "toe_r_start": (-L + toe - heel, yr), "heel_r_end": (L, yr),
+            "toe_r_start": (-L + toe - heel, yr), "ball_r_start": (-L + ball - heel, yr), "heel_r_end": (L, yr),
         }
         object.__setattr__(self, "ground_points", {k: np.array([x, y, 0.0]) for k, (x, y) in pts.items()})
 
@@ -153,17 +205,38 @@ class GaitModel:
         p = self.params
         T = p.duration
         if t >= T - 1e-12:
-            return MODES["ds_end"]
+            return self.modes["ds_end"]
         if t < p.t_foot_flat:
-            return MODES["ds_start"]
+            if self.trailing_contact == "rocker" and t >= self.t_ball_off - 1e-12:
+                return self.modes["ds_toe"]
+            return self.modes["ds_start"]
         if t < p.t_heel_off:
-            return MODES["ss_rear"]
-        return MODES["ss_fore"]
+            return self.modes["ss_rear"]
+        return self.modes["ss_fore"]
+
+    @property
+    def t_ball_off(self) -> float:
+        """The trailing ball's lift-off in the rocker, :data:`BALL_OFF` of double support (s)."""
+        return BALL_OFF * self.params.t_foot_flat
+
+    def trailing_line(self, t: float) -> np.ndarray:
+        """The ground point (2,) on the trailing foot's centre-of-pressure line at ``t`` in double
+        support: the toe's for Table II; in the rocker from the ball's at 0 to the toe's at
+        ``t_bo`` (linearly), then the toe's; the ball's for the forefoot."""
+        start = self.modes["ds_start"]
+        toe = self.contact_target("toe_r", start)[:2]
+        if self.trailing_contact == "toe":
+            return toe
+        ball = self.contact_target("ball_r", start)[:2]
+        if self.trailing_contact == "forefoot":
+            return ball
+        s = min(max(t / self.t_ball_off, 0.0), 1.0)
+        return ball + (toe - ball) * s
 
     def contact_target(self, point: str, mode: ContactMode) -> np.ndarray:
         """The ground position (3,) of a contacting point in ``mode``."""
-        if point == "toe_r":
-            return self.ground_points["toe_r_start"]
+        if point in ("toe_r", "ball_r"):
+            return self.ground_points[f"{point}_start"]
         if point == "heel_r":
             return self.ground_points["heel_r_end"]
         return self.ground_points[point]

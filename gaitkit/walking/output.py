@@ -43,7 +43,7 @@ def sample_trajectory(problem: WalkingProblem, x: np.ndarray, n_samples: int = 1
     for k in range(n_samples):
         mode = problem.dynamics_mode(t[k])
         r = two_step(model, problem.data, q[k], v[k], a[k], mode=mode.support, loads=problem.loads,
-                     derivatives=False, foot_lines=problem.foot_lines.get(mode.name),
+                     derivatives=False, foot_lines=problem.foot_lines_at(t[k], mode),
                      zmp_required=not problem.physical)
         tau[k], zmp[k] = r.tau, r.zmp
         tau_passive[k, problem.body_v] = problem.passive_body_torques(c[k])[0]

@@ -64,7 +64,8 @@ import pinocchio as pin
 from gaitkit.walking.bspline import BSplineBasis
 from gaitkit.model.coordinates import CoordinateMap
 from gaitkit.model.dofs import BODY_DOF_NAMES, DOF_NAMES, DOF_TABLE, dof
-from gaitkit.walking.gait import FOOT_POINTS, GaitModel, GaitParameters, polygon_halfplanes
+from gaitkit.walking.gait import (BALL_OFF, FOOT_POINTS, TRAILING_CONTACTS, GaitModel, GaitParameters,
+                                  polygon_halfplanes)
 from gaitkit.dynamics.grf import FootLines, foot_split
 from gaitkit.model.mirror import mirror_matrix
 from gaitkit.model.passive import check_passive_model, passive_moments
@@ -123,10 +124,10 @@ ACCEL_SYMMETRIC = ("pelvis_tx", "pelvis_ty", "pelvis_tz")
 #: (``docs/physical_formulation.md``, "Other speeds").
 FORMULATIONS = {"physical": {"control_points": 9, "nodes_per_interval": 4, "passive_moments": "riener1999",
                              "acceleration_weight": 1e-7, "activation_time_constant": 0.035,
-                             "strength": "symmetric"},
+                             "strength": "symmetric", "trailing_contact": "rocker"},
                 "paper": {"control_points": 6, "nodes_per_interval": 2, "passive_moments": "none",
                           "acceleration_weight": 0.0, "activation_time_constant": 0.0,
-                          "strength": "symmetric"}}
+                          "strength": "symmetric", "trailing_contact": "toe"}}
 #: the coordinates whose accelerations the regularisation of :attr:`WalkingSettings.acceleration_weight`
 #: penalises: every rotation (the pelvis's three and the body joints'), rad/s^2
 ACCELERATION_COORDINATES = tuple(n for n in DOF_NAMES if n not in ("pelvis_tx", "pelvis_ty", "pelvis_tz"))
@@ -224,6 +225,13 @@ class WalkingSettings:
         per direction (Anderson, Madigan & Nussbaum 2007, scaled by the subject's body weight
         times height; the ankle dorsiflexors about a third as strong as the plantarflexors),
         blended smoothly across zero torque.  The audit's torque check uses the same strengths.
+    trailing_contact : the trailing foot's contact in double support (:mod:`gaitkit.walking.gait`):
+        ``"rocker"`` (default physical): it rolls over its forefoot, then its toe (the forefoot
+        and toe rockers, Perry & Burnfield 2010): ball and toe on the ground until half-way
+        through double support, the centre of pressure moving from the ball line to the toe line
+        meanwhile, then the toe alone; ``"toe"`` (default paper, Table II): the toe tip alone
+        from heel strike, so the trailing foot pushes from 0.06 m ahead of the ball throughout.
+        Measurements: ``docs/model_options.md``.
     check_nodes : physical formulation: more nodes, as fractions of the step in (0, 1), that
         carry the constraint rows of a node but no quadrature weight, so the objective is
         unchanged; there each point in contact also has its horizontal speed bounded by
@@ -247,6 +255,7 @@ class WalkingSettings:
     acceleration_weight: float | None = None
     activation_time_constant: float | None = None
     strength: str | None = None
+    trailing_contact: str | None = None
     check_nodes: tuple[float, ...] = ()
 
     def __post_init__(self):
@@ -254,7 +263,7 @@ class WalkingSettings:
             raise ValueError(f"formulation must be one of {', '.join(FORMULATIONS)}, got {self.formulation!r}")
         defaults = FORMULATIONS[self.formulation]
         for name in ("control_points", "nodes_per_interval", "passive_moments", "acceleration_weight",
-                     "activation_time_constant", "strength"):
+                     "activation_time_constant", "strength", "trailing_contact"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, defaults[name])
         least = 6 if self.formulation == "physical" else 4
@@ -293,6 +302,12 @@ class WalkingSettings:
             raise ValueError(f"activation_time_constant must be a number of seconds in [0, 0.5], got {te!r}")
         object.__setattr__(self, "activation_time_constant", float(te))
         check_strength_model(self.strength)
+        if self.trailing_contact not in TRAILING_CONTACTS:
+            raise ValueError(f"trailing_contact must be one of {', '.join(TRAILING_CONTACTS)}, "
+                             f"got {self.trailing_contact!r}")
+        if self.trailing_contact == "rocker" and self.formulation != "physical":
+            raise ValueError("trailing_contact='rocker' needs the physical formulation (a knot where the trailing "
+                             "ball lifts off)")
         if isinstance(self.check_nodes, (str, bytes)) or not all(
                 isinstance(f, (int, float)) and not isinstance(f, bool) and 0 < f < 1 for f in self.check_nodes):
             raise ValueError(f"check_nodes must be fractions of the step strictly between 0 and 1, "
@@ -302,19 +317,32 @@ class WalkingSettings:
         object.__setattr__(self, "check_nodes", tuple(sorted(float(f) for f in self.check_nodes)))
 
 
-def event_knots(m: int, gait: GaitParameters) -> np.ndarray:
+def event_knots(m: int, gait: GaitParameters, ball_off: float | None = None) -> np.ndarray:
     """Interior knots (m - 4,) of a cubic spline with m control points that include the gait
-    events (foot flat alpha T and heel off): the three contact phases get one knot interval
-    each, and each further interval goes to the phase whose intervals are then longest (ties
-    to the earlier phase), splitting it uniformly."""
-    edges = (0.0, gait.t_foot_flat, gait.t_heel_off, gait.duration)
+    events (foot flat alpha T and heel off, and with ``ball_off`` the trailing ball's lift-off
+    at that fraction of double support when there are pieces enough): the contact phases get
+    one knot interval each, and each further interval goes to the phase whose intervals are then
+    longest (ties to the earlier phase), splitting it uniformly."""
+    edges = [0.0, gait.t_foot_flat, gait.t_heel_off, gait.duration]
+    if ball_off is not None and m - 3 >= 4:
+        edges.insert(1, ball_off * gait.t_foot_flat)
+    n = len(edges) - 1
     lengths = np.diff(edges)
-    count = [1, 1, 1]
-    for _ in range(m - 6):
-        per = [round(lengths[i] / count[i], 12) for i in range(3)]
+    count = [1] * n
+    for _ in range(m - 3 - n):
+        per = [round(lengths[i] / count[i], 12) for i in range(n)]
         count[int(np.argmax(per))] += 1
-    knots = [edges[i] + lengths[i] * j / count[i] for i in range(3) for j in range(count[i])]
+    knots = [edges[i] + lengths[i] * j / count[i] for i in range(n) for j in range(count[i])]
     return np.array(knots[1:])
+
+
+def trailing_modes(settings: WalkingSettings) -> str:
+    """The contact modes (:func:`gaitkit.walking.gait.contact_modes`) the problem uses for the
+    trailing foot: the setting's, except that a physical grid with too few pieces for a knot at
+    the rocker's ball-off (the coarse start, m = 6) keeps the ball down through double support."""
+    if settings.trailing_contact == "rocker" and settings.control_points - 3 < 4:
+        return "forefoot"
+    return settings.trailing_contact
 
 
 def pieces_per_phase(settings: WalkingSettings, gait: GaitParameters) -> list[int]:
@@ -324,7 +352,7 @@ def pieces_per_phase(settings: WalkingSettings, gait: GaitParameters) -> list[in
     T = gait.duration
     m = settings.control_points
     if settings.formulation == "physical":
-        inner = event_knots(m, gait)
+        inner = event_knots(m, gait, BALL_OFF if settings.trailing_contact == "rocker" else None)
     else:
         inner = np.linspace(0.0, T, m - 2)[1:-1]
     starts = np.concatenate([[0.0], inner])
@@ -409,7 +437,7 @@ class WalkingProblem:
         from gaitkit.model.skeleton import REFERENCE_HEIGHT, REFERENCE_MASS
 
         self.skeleton: Skeleton = build_skeleton(s.height or REFERENCE_HEIGHT, s.mass or REFERENCE_MASS)
-        self.gait = GaitModel(self.gait_params, self.skeleton)
+        self.gait = GaitModel(self.gait_params, self.skeleton, trailing_modes(s))
         if s.backpack_kg > self.skeleton.mass:
             raise ValueError(f"backpack of {s.backpack_kg:g} kg is heavier than the subject "
                              f"({self.skeleton.mass:g} kg); accepted up to one body mass")
@@ -434,7 +462,8 @@ class WalkingProblem:
         self.physical = s.formulation == "physical"
         self.passive = s.passive_moments != "none"
         if self.physical:
-            self.basis = BSplineBasis(m, T, interior_knots=event_knots(m, self.gait_params))
+            self.basis = BSplineBasis(m, T, interior_knots=event_knots(
+                m, self.gait_params, BALL_OFF if s.trailing_contact == "rocker" else None))
         else:
             self.basis = BSplineBasis(m, T)
         breaks = np.unique(self.basis.knots)
@@ -590,6 +619,16 @@ class WalkingProblem:
         tau, jac = passive_moments(c, self.settings.passive_moments)
         return tau[6:], jac[6:]
 
+    def foot_lines_at(self, t: float, mode):
+        """The contact lines (:class:`gaitkit.dynamics.grf.FootLines`) that split the ground wrench
+        at time ``t`` in double-support ``mode`` (None in single support): the mode's, with the
+        trailing foot's line where :meth:`GaitModel.trailing_line` puts it at ``t`` (the rocker
+        moves it from the ball to the toe)."""
+        lines = self.foot_lines.get(mode.name)
+        if lines is None or mode.name != "ds_start" or self.gait.trailing_contact != "rocker":
+            return lines
+        return FootLines(self.gait.trailing_line(t), lines.front, lines.smoothing)
+
     def dynamics_mode(self, t: float):
         """The contact mode whose support carries the ground wrench at time t: the gait's, except
         that in the physical formulation t = T is still the single support that ends there (up
@@ -718,7 +757,7 @@ class WalkingProblem:
             mode = self.balance_modes[k]
             try:
                 r = two_step(model, data, q[k], v[k], a[k], mode=mode.support, loads=self.loads, derivatives=True,
-                             foot_lines=self.foot_lines.get(mode.name), zmp_required=not self.physical)
+                             foot_lines=self.foot_lines_at(self.t_nodes[k], mode), zmp_required=not self.physical)
             except NoZMPError as err:
                 if not self.nan_on_free_fall or self._layout is None:
                     raise TrialPointError(f"node {k} (t = {self.t_nodes[k]:.3f} s): {err}") from err
@@ -940,7 +979,7 @@ class WalkingProblem:
             A[:, 4], A[:, 3], A[:, 2] = -G[:, 0], G[:, 1], -h
             return [("balance", A, np.full(len(h), -np.inf), np.zeros(len(h)),
                      [f"balance@{k}:{mode.name}:edge{i}" for i in range(len(h))])]
-        fz_a, fz_b, lat = self.foot_lines[mode.name].load_rows()
+        fz_a, fz_b, lat = self.foot_lines_at(self.t_nodes[k], mode).load_rows()
         half = self.skeleton.foot_width / 2 * np.eye(6)[2]
         load_upper = np.array([0.0 if self.unloading[k] else np.inf,
                                0.0 if (k == 0 and self.heel_strike_conditions) else np.inf])
