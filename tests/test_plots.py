@@ -201,12 +201,12 @@ def test_gait_events_and_zmp_support(results):
     dist, modes = zmp_polygon_distances(rd)
     assert len(dist) == len(rd.step["t"]) and modes[0] == "ds_start" and modes[-1] == "ds_end"
     # a ZMP moved to the middle of its support polygon is inside it
-    from gaitkit.walking.gait import GaitModel, MODES
+    from gaitkit.walking.gait import GaitModel
 
-    gm = GaitModel(g, rd.skeleton)
+    gm = GaitModel(g, rd.skeleton, rd.trailing_contact)
     rd.step["zmp"] = rd.step["zmp"].copy()
     for k, name in enumerate(modes):
-        rd.step["zmp"][k, :2] = gm.support_polygon(MODES[name]).mean(axis=0)
+        rd.step["zmp"][k, :2] = gm.support_polygon(gm.modes[name]).mean(axis=0)
     assert np.all(zmp_polygon_distances(rd)[0] < 0)
 
 

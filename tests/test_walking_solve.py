@@ -323,8 +323,9 @@ def test_default_physical_solve_converges_with_feet_pushing_from_under_themselve
     # no foot pulls on the ground, to the constraints' tolerance (foot_load rows, body weights)
     assert res["grf_left"][:, 2].min() >= -TOL * weight and res["grf_right"][:, 2].min() >= -TOL * weight
     # in double support each loaded foot pushes from under itself: its centre of pressure is on its
-    # own contact line (the per-foot split), and that line is where the foot actually is (forward
-    # kinematics of the solved posture; measured within 0.31 mm), not at the ZMP
+    # own contact line (the per-foot split; the trailing foot's line moves from its ball to its toe),
+    # and that line is where the foot actually is: between the foot's touching points (forward
+    # kinematics of the solved posture, within 2 mm), not at the ZMP
     model, data = problem.model, create_data(problem.model)
     pushes = 0
     for k, tk in enumerate(t):
@@ -332,13 +333,16 @@ def test_default_physical_solve_converges_with_feet_pushing_from_under_themselve
         if len(mode.support) != 2:
             continue
         pin.framesForwardKinematics(model, data, res["q"][k])
-        for point in mode.support:
+        lines = problem.foot_lines_at(tk, mode)
+        for point, line in zip(mode.support, (lines.rear, lines.front)):
             w = res["grf_left" if point.endswith("_l") else "grf_right"][k]
             if w[2] > 0.05 * weight:
                 pushes += 1
                 cop_x = -w[4] / w[2]
-                assert cop_x == pytest.approx(problem.gait.contact_target(point, mode)[0], abs=1e-9)
-                assert cop_x == pytest.approx(data.oMf[frame_id(model, point)].translation[0], abs=2e-3), (k, point)
+                assert cop_x == pytest.approx(line[0], abs=1e-9)
+                xs = [data.oMf[frame_id(model, c)].translation[0] for c in problem.gait.mode_at(tk).contacts
+                      if c[-1] == point[-1]]
+                assert min(xs) - 2e-3 <= cop_x <= max(xs) + 2e-3, (k, point, cop_x, xs)
     assert pushes >= 10
     # the dense audit passes as a whole (every check, not a chosen few)
     audit = res.summary["audit"]
