@@ -317,6 +317,11 @@ class WalkingSettings:
         object.__setattr__(self, "check_nodes", tuple(sorted(float(f) for f in self.check_nodes)))
 
 
+#: spline pieces the rocker needs for a knot at the ball-off: one per contact phase, double
+#: support counting as two
+BALL_OFF_PIECES = 4
+
+
 def event_knots(m: int, gait: GaitParameters, ball_off: float | None = None) -> np.ndarray:
     """Interior knots (m - 4,) of a cubic spline with m control points that include the gait
     events (foot flat alpha T and heel off, and with ``ball_off`` the trailing ball's lift-off
@@ -324,7 +329,7 @@ def event_knots(m: int, gait: GaitParameters, ball_off: float | None = None) -> 
     one knot interval each, and each further interval goes to the phase whose intervals are then
     longest (ties to the earlier phase), splitting it uniformly."""
     edges = [0.0, gait.t_foot_flat, gait.t_heel_off, gait.duration]
-    if ball_off is not None and m - 3 >= 4:
+    if ball_off is not None and m - 3 >= BALL_OFF_PIECES:
         edges.insert(1, ball_off * gait.t_foot_flat)
     n = len(edges) - 1
     lengths = np.diff(edges)
@@ -336,11 +341,17 @@ def event_knots(m: int, gait: GaitParameters, ball_off: float | None = None) -> 
     return np.array(knots[1:])
 
 
+def ball_off(settings: WalkingSettings) -> float | None:
+    """The rocker's ball-off as a fraction of double support (:data:`BALL_OFF`), None otherwise:
+    the ``ball_off`` argument of :func:`event_knots`."""
+    return BALL_OFF if settings.trailing_contact == "rocker" else None
+
+
 def trailing_modes(settings: WalkingSettings) -> str:
     """The contact modes (:func:`gaitkit.walking.gait.contact_modes`) the problem uses for the
     trailing foot: the setting's, except that a physical grid with too few pieces for a knot at
     the rocker's ball-off (the coarse start, m = 6) keeps the ball down through double support."""
-    if settings.trailing_contact == "rocker" and settings.control_points - 3 < 4:
+    if settings.trailing_contact == "rocker" and settings.control_points - 3 < BALL_OFF_PIECES:
         return "forefoot"
     return settings.trailing_contact
 
@@ -352,7 +363,7 @@ def pieces_per_phase(settings: WalkingSettings, gait: GaitParameters) -> list[in
     T = gait.duration
     m = settings.control_points
     if settings.formulation == "physical":
-        inner = event_knots(m, gait, BALL_OFF if settings.trailing_contact == "rocker" else None)
+        inner = event_knots(m, gait, ball_off(settings))
     else:
         inner = np.linspace(0.0, T, m - 2)[1:-1]
     starts = np.concatenate([[0.0], inner])
@@ -462,8 +473,7 @@ class WalkingProblem:
         self.physical = s.formulation == "physical"
         self.passive = s.passive_moments != "none"
         if self.physical:
-            self.basis = BSplineBasis(m, T, interior_knots=event_knots(
-                m, self.gait_params, BALL_OFF if s.trailing_contact == "rocker" else None))
+            self.basis = BSplineBasis(m, T, interior_knots=event_knots(m, self.gait_params, ball_off(s)))
         else:
             self.basis = BSplineBasis(m, T)
         breaks = np.unique(self.basis.knots)
@@ -513,6 +523,8 @@ class WalkingProblem:
                 if len(mode.support) == 2:
                     rear, front = (self.gait.contact_target(c, mode) for c in mode.support)
                     self.foot_lines[mode.name] = FootLines(rear, front, FZ_SMOOTHING * self.body_weight)
+        #: the contact lines splitting the ground wrench at each node (None in single support)
+        self.node_foot_lines = [self.foot_lines_at(t, mode) for t, mode in zip(self.t_nodes, self.balance_modes)]
         self._balance_matrices = [self._balance_rows(k) for k in range(n_nodes)] if self.physical else None
         #: nodes where the contact equalities (29) are written; elsewhere contacting points only
         #: may not penetrate (z >= 0).  Physical formulation: the knots, with the point held in
@@ -625,7 +637,7 @@ class WalkingProblem:
         trailing foot's line where :meth:`GaitModel.trailing_line` puts it at ``t`` (the rocker
         moves it from the ball to the toe)."""
         lines = self.foot_lines.get(mode.name)
-        if lines is None or mode.name != "ds_start" or self.gait.trailing_contact != "rocker":
+        if lines is None or mode.name != "ds_start":
             return lines
         return FootLines(self.gait.trailing_line(t), lines.front, lines.smoothing)
 
@@ -757,7 +769,7 @@ class WalkingProblem:
             mode = self.balance_modes[k]
             try:
                 r = two_step(model, data, q[k], v[k], a[k], mode=mode.support, loads=self.loads, derivatives=True,
-                             foot_lines=self.foot_lines_at(self.t_nodes[k], mode), zmp_required=not self.physical)
+                             foot_lines=self.node_foot_lines[k], zmp_required=not self.physical)
             except NoZMPError as err:
                 if not self.nan_on_free_fall or self._layout is None:
                     raise TrialPointError(f"node {k} (t = {self.t_nodes[k]:.3f} s): {err}") from err
@@ -979,7 +991,7 @@ class WalkingProblem:
             A[:, 4], A[:, 3], A[:, 2] = -G[:, 0], G[:, 1], -h
             return [("balance", A, np.full(len(h), -np.inf), np.zeros(len(h)),
                      [f"balance@{k}:{mode.name}:edge{i}" for i in range(len(h))])]
-        fz_a, fz_b, lat = self.foot_lines_at(self.t_nodes[k], mode).load_rows()
+        fz_a, fz_b, lat = self.node_foot_lines[k].load_rows()
         half = self.skeleton.foot_width / 2 * np.eye(6)[2]
         load_upper = np.array([0.0 if self.unloading[k] else np.inf,
                                0.0 if (k == 0 and self.heel_strike_conditions) else np.inf])
